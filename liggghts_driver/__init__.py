@@ -1,0 +1,1 @@
+"""Scene files to LIGGGHTS runs: validation, deck rendering, execution, run folders."""
