@@ -1,0 +1,141 @@
+"""Quantities derived from a scene, computed in one place: grain mass, timestep, steps, box."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+GRAVITY_M_S2 = 9.81
+# Area fraction of a settled random packing of slightly polydisperse disks, used only to
+# estimate the grain count before the run; the real count is measured after settling.
+RANDOM_AREA_FRACTION = 0.83
+LATTICE_SLACK = 1.02  # fill-lattice spacing in largest diameters: no initial overlaps
+FILL_FACTOR = 1.3  # the lattice is filled this much above h0, settled, then trimmed to h0
+
+# LIGGGHTS atom types; the wall objects carry their own type so each pair has its own friction
+TYPE_GRAIN, TYPE_BULLDOZER, TYPE_FLOOR, TYPE_PLATE, TYPE_LID = 1, 2, 3, 4, 5
+N_TYPES = 5
+
+
+def next_prime(n: int) -> int:
+    def is_prime(k):
+        if k < 2 or k % 2 == 0:
+            return k == 2
+        return all(k % p for p in range(3, int(math.isqrt(k)) + 1, 2))
+
+    while not is_prime(n):
+        n += 1
+    return n
+
+
+@dataclass(frozen=True)
+class Derived:
+    diameter_min_m: float
+    diameter_max_m: float
+    thickness_m: float  # layer thickness: the cylinder length L
+    grain_mass_kg: float  # of a grain of mean diameter: a cylinder D x L
+    sphere_density_kg_m3: float  # of the mean sphere carrying the cylinder's mass
+    shear_modulus_pa: float
+    rayleigh_time_s: float  # of the smallest grain
+    timestep_s: float
+    rayleigh_fraction: float
+    steps_per_half_cycle: int
+    steps_per_force_sample: int
+    cycle_steps: int
+    settle_steps: int
+    frames_per_cycle: int
+    n_frames: int
+    n_grains_estimate: int
+    lattice_spacing_m: float
+    lattice_nx: int
+    lattice_nz: int
+    fill_height_m: float
+    box_x_m: tuple[float, float]
+    box_y_m: tuple[float, float]
+    box_z_m: tuple[float, float]
+    plate_y_m: float | None  # plates at +/- this y
+    wall_height_m: float
+    skin_m: float
+    lid_spacing_m: float | None
+    lid_x_m: tuple[float, float] | None
+    lid_z_m: float | None
+    lid_count: int | None
+    lid_sphere_density_kg_m3: float | None
+    seeds: tuple[int, int]  # primes above 10000 for LIGGGHTS' random()
+    particle_steps_estimate: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def rayleigh_time(radius_m: float, density_kg_m3: float, shear_modulus_pa: float, poisson: float) -> float:
+    """Rayleigh time of a sphere, as LIGGGHTS' check/timestep/gran computes it."""
+    return math.pi * radius_m * math.sqrt(density_kg_m3 / shear_modulus_pa) / (0.1631 * poisson + 0.8766)
+
+
+def derive(scene) -> Derived:
+    g, gr, mat, b, num = scene.geometry, scene.grains, scene.material, scene.bulldozer, scene.numerics
+    D = gr.diameter_m
+    d_min, d_max = D * (1 - gr.polydispersity), D * (1 + gr.polydispersity)
+    L = gr.length_m if gr.length_m is not None else D
+    mass = gr.density_kg_m3 * math.pi * D**2 / 4 * L
+    # a sphere of diameter d with the mass of a d x L cylinder has density rho * 3 L / (2 d)
+    sphere_rho = gr.density_kg_m3 * 1.5 * L / D
+    rho_small = gr.density_kg_m3 * 1.5 * L / d_min
+    G = mat.youngs_modulus_pa / (2 * (1 + mat.poisson_ratio))
+    t_r = rayleigh_time(d_min / 2, rho_small, G, mat.poisson_ratio)
+
+    samples_half = scene.output.force_samples_per_cycle // 2
+    dt_max = num.timestep_s if num.timestep_s is not None else num.rayleigh_fraction * t_r
+    half = b.period_s / 2
+    # dt divides the half period exactly, so the stroboscopic frames fall on the extremes
+    n_half = math.ceil(half / dt_max / samples_half) * samples_half
+    dt = half / n_half
+    settle_steps = math.ceil(num.settle_s / dt)
+
+    s = d_max * LATTICE_SLACK
+    fill_h = FILL_FACTOR * g.height_m + 2 * s
+    nx = int((g.length_m - s) // s)
+    nz = int(fill_h // s)
+    mean_area = math.pi / 4 * D**2 * (1 + gr.polydispersity**2 / 3)
+    n_est = int(RANDOM_AREA_FRACTION * g.length_m * g.height_m / mean_area)
+
+    if scene.model.kind == "plates":
+        plate_y = scene.model.plate_gap * max(d_max, L if gr.length_m is not None else d_max) / 2
+        box_y = (-plate_y - d_max, plate_y + d_max)
+    else:
+        plate_y = None
+        box_y = (-d_max, d_max)
+    top = 2 * g.height_m + 0.6 * g.length_m + b.amplitude_m + 4 * d_max
+    box_x = (-2 * d_max, g.length_m + d_max)
+    box_z = (-d_max, top)
+
+    lid = scene.lid
+    if lid is not None:
+        ls = D / 2
+        x_a = math.ceil((b.amplitude_m + 1.5 * d_max) / ls) * ls
+        x_b = math.floor((g.length_m - d_max) / ls) * ls
+        z_l = math.ceil((g.height_m + 1.5 * d_max) / ls) * ls
+        n_lid = int(round((x_b - x_a) / ls)) + 1
+        lid_rho = lid.mass_kg / (n_lid * math.pi / 6 * D**3)
+        lid_fields = (ls, (x_a, x_b), z_l, n_lid, lid_rho)
+    else:
+        lid_fields = (None, None, None, None, None)
+
+    seed_base = 10007 + 1000 * scene.model.seed
+    s1 = next_prime(seed_base)
+    s2 = next_prime(s1 + 1)
+    cycle_steps = 2 * b.cycles * n_half
+    return Derived(
+        diameter_min_m=d_min, diameter_max_m=d_max, thickness_m=L, grain_mass_kg=mass,
+        sphere_density_kg_m3=sphere_rho, shear_modulus_pa=G, rayleigh_time_s=t_r,
+        timestep_s=dt, rayleigh_fraction=dt / t_r, steps_per_half_cycle=n_half,
+        steps_per_force_sample=n_half // samples_half, cycle_steps=cycle_steps,
+        settle_steps=settle_steps, frames_per_cycle=2, n_frames=2 * b.cycles + 1,
+        n_grains_estimate=n_est, lattice_spacing_m=s, lattice_nx=nx, lattice_nz=nz,
+        fill_height_m=fill_h, box_x_m=box_x, box_y_m=box_y, box_z_m=box_z, plate_y_m=plate_y,
+        wall_height_m=top - d_max, skin_m=num.skin_diameters * D,
+        lid_spacing_m=lid_fields[0], lid_x_m=lid_fields[1], lid_z_m=lid_fields[2],
+        lid_count=lid_fields[3], lid_sphere_density_kg_m3=lid_fields[4],
+        seeds=(s1, s2),
+        particle_steps_estimate=float(n_est) * (cycle_steps + 2 * settle_steps),
+    )

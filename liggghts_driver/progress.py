@@ -1,0 +1,61 @@
+"""Follow LIGGGHTS' screen output: stage markers, thermo steps, loop times, warnings; a progress bar."""
+from __future__ import annotations
+
+import re
+
+from tqdm import tqdm
+
+MARKER = re.compile(r"^EMBANKMENT stage=(\w+)(.*)$")
+LOOP = re.compile(r"^Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
+THERMO_COLUMNS = 6  # step atoms ke c_rke v_P v_wallx, as the deck's thermo_style sets them
+
+
+class LogWatcher:
+    """Fed line by line; keeps what the driver checks afterwards and moves a tqdm bar."""
+
+    def __init__(self, total_steps: int | None = None, steps_per_cycle: int | None = None,
+                 enabled: bool | None = None):
+        self.markers: dict[str, dict[str, int]] = {}
+        self.min_atoms: dict[str, int] = {}
+        self.warnings: list[str] = []
+        self.loop_seconds = 0.0
+        self.particle_steps = 0
+        self.stage: str | None = None
+        self._stage_steps = 0
+        self._done_before = 0
+        self.steps_per_cycle = steps_per_cycle
+        # disable=None: a bar only on a terminal
+        self.bar = tqdm(total=total_steps, unit="step", unit_scale=True, disable=None if enabled is None else not enabled,
+                        dynamic_ncols=True, leave=True)
+
+    def feed(self, line: str) -> None:
+        line = line.rstrip()
+        if m := MARKER.match(line):
+            stage = m.group(1)
+            values = dict(kv.split("=", 1) for kv in m.group(2).split())
+            self.markers[stage] = {k: int(v) for k, v in values.items()}
+            if "steps" in values:
+                self._done_before += self._stage_steps
+                self._stage_steps = int(values["steps"])
+                self.stage = stage
+                self.bar.set_description(stage)
+            return
+        if m := LOOP.match(line):
+            self.loop_seconds += float(m.group(1))
+            self.particle_steps += int(m.group(3)) * int(m.group(4))
+            return
+        if line.startswith("WARNING"):
+            if len(self.warnings) < 50 and line not in self.warnings:
+                self.warnings.append(line)
+            return
+        parts = line.split()
+        if len(parts) == THERMO_COLUMNS and parts[0].isdigit() and parts[1].isdigit() and self.stage:
+            step, atoms = int(parts[0]), int(parts[1])
+            self.min_atoms[self.stage] = min(atoms, self.min_atoms.get(self.stage, atoms))
+            self.bar.n = self._done_before + step
+            if self.stage == "cycles" and self.steps_per_cycle:
+                self.bar.set_postfix_str(f"cycle {step / self.steps_per_cycle:.2f}", refresh=False)
+            self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()

@@ -1,0 +1,52 @@
+"""Run a scene file with LIGGGHTS into a run folder (deck, log, dumps, wall force, manifest)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound, RunInterrupted, SceneError
+from .pipeline import after_run
+from .runner import run_scene
+from .scene import load_scene
+
+DEFAULT_RUNS = Path("runs")
+
+
+def configure(p) -> None:
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--out", type=Path, help="run folder (default: runs/<scene name>)")
+    p.add_argument("--np", type=int, help="MPI processes (overrides [numerics] np)")
+    p.add_argument("--force", action="store_true", help="run again even if the folder holds a finished run")
+    p.add_argument("--no-post", action="store_true", help="skip ingest and analysis after the run")
+
+
+def main(args) -> int:
+    try:
+        scene = load_scene(args.scene)
+        if args.np is not None:
+            if args.np < 1:
+                raise SceneError([("--np", args.np, "must be an integer >= 1")])
+            scene = scene.replace(numerics=scene.numerics.__class__(**{**scene.numerics.__dict__, "np": args.np}))
+        out = args.out or DEFAULT_RUNS / scene.name
+        manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run)
+    except SceneError as e:
+        print(f"embankment: {e}", file=sys.stderr)
+        return 2
+    except LiggghtsNotFound as e:
+        print(f"embankment: {e}", file=sys.stderr)
+        return 3
+    except RunInterrupted as e:
+        print(f"embankment: {e}", file=sys.stderr)
+        return 130
+    except LiggghtsFailed as e:
+        print(f"embankment: {e}", file=sys.stderr)
+        return 1
+    except EmbankmentError as e:
+        print(f"embankment: {e}", file=sys.stderr)
+        return 1
+    print(f"run folder: {out}")
+    print(f"status: {manifest['status']}  grains: {manifest.get('grains')}  frames: {manifest.get('frames')}  "
+          f"wall: {manifest.get('wall_s')} s  particle-steps/s: {manifest.get('particle_steps_per_s'):.3g}")
+    for line in manifest.get("report", []):
+        print(line)
+    return 0

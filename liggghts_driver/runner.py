@@ -1,0 +1,302 @@
+"""Run a scene with Debian's LIGGGHTS: write_input -> execute -> read_results, in a run folder.
+
+A run folder holds everything of one run: the scene, the rendered deck and its inputs, the
+LIGGGHTS log and screen output, the stroboscopic dump, the wall-force series and
+`manifest.json`, the record of what ran, how it ended and what it cost.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import shlex
+import shutil
+import signal
+import socket
+import subprocess
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from . import deck
+from .derived import Derived, derive
+from .errors import LiggghtsFailed, LiggghtsNotFound, RunInterrupted, EmbankmentError
+from .progress import LogWatcher
+
+MANIFEST = "manifest.json"
+SCENE_FILE = "scene.json"
+SCREEN_FILE = "screen.txt"
+LOG_FILE = "log.liggghts"
+INSTALL_HINT = ("install Debian's LIGGGHTS and Open MPI: "
+                "sudo apt-get install liggghts openmpi-bin (or run `make setup`)")
+
+
+@dataclasses.dataclass(frozen=True)
+class Profile:
+    """How LIGGGHTS is launched; from EMBANKMENT_LIGGGHTS / EMBANKMENT_MPIRUN or the defaults."""
+
+    liggghts: str = os.environ.get("EMBANKMENT_LIGGGHTS", "liggghts")
+    mpirun: str = os.environ.get("EMBANKMENT_MPIRUN", "mpirun")
+
+    def command(self, np: int) -> list[str]:
+        exe = shutil.which(self.liggghts)
+        if exe is None:
+            raise LiggghtsNotFound(f"'{self.liggghts}' is not on PATH: {INSTALL_HINT}")
+        # line-buffered stdout, or an `ERROR on proc N` line can be lost
+        cmd = ["stdbuf", "-oL", exe, "-in", deck.DECK_FILE, "-log", LOG_FILE]
+        if np > 1:
+            mpi = shutil.which(self.mpirun)
+            if mpi is None:
+                raise LiggghtsNotFound(f"'{self.mpirun}' is not on PATH (needed for np = {np}): {INSTALL_HINT}")
+            cmd = [mpi, "-np", str(np)] + cmd
+        return cmd
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def read_manifest(directory: Path) -> dict | None:
+    try:
+        return json.loads((Path(directory) / MANIFEST).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def scene_hash(scene) -> str:
+    text = json.dumps(scene.to_dict(), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def output_files(scene) -> dict[str, str]:
+    return {"deck": deck.DECK_FILE, "fill": deck.FILL_FILE, "wall_stl": deck.WALL_STL,
+            "log": LOG_FILE, "screen": SCREEN_FILE, "strobe": deck.strobe_file(scene),
+            "wall_force": deck.FORCE_FILE, "scene": SCENE_FILE}
+
+
+def write_input(scene, directory: Path, d: Derived | None = None) -> str:
+    """Write the deck and its inputs into the run folder; return the deck's sha256."""
+    directory.mkdir(parents=True, exist_ok=True)
+    d = d or derive(scene)
+    text = deck.render_deck(scene, d)
+    write_text_atomic(directory / deck.DECK_FILE, text)
+    write_text_atomic(directory / deck.WALL_STL, deck.wall_stl(scene, d))
+    write_text_atomic(directory / deck.FILL_FILE, deck.fill_data(scene, d))
+    write_json_atomic(directory / SCENE_FILE, scene.to_dict())
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _error_line(*paths: Path) -> str | None:
+    for path in paths:
+        try:
+            text = path.read_text(errors="replace")
+        except OSError:
+            continue
+        for line in text.splitlines():
+            if line.startswith("ERROR"):
+                return line.strip()
+    return None
+
+
+def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_steps: int | None = None,
+            steps_per_cycle: int | None = None, progress: bool | None = None) -> LogWatcher:
+    """Run LIGGGHTS in the run folder, streaming its screen output to screen.txt and a progress bar.
+
+    Ctrl-C or SIGTERM stops LIGGGHTS and its children (its own process group) and raises
+    RunInterrupted; a bad exit raises LiggghtsFailed quoting the ERROR line.
+    """
+    profile = profile or Profile()
+    cmd = profile.command(np)
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    watcher = LogWatcher(total_steps=total_steps, steps_per_cycle=steps_per_cycle, enabled=progress)
+    screen = directory / SCREEN_FILE
+    previous_term = signal.getsignal(signal.SIGTERM)
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    with open(screen, "w", errors="replace") as out:
+        proc = subprocess.Popen(cmd, cwd=directory, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                env=env, start_new_session=True, text=True, errors="replace", bufsize=1)
+        if threading_is_main():
+            signal.signal(signal.SIGTERM, on_term)
+        try:
+            (directory / "liggghts.pid").write_text(str(proc.pid))
+            for line in proc.stdout:
+                out.write(line)
+                watcher.feed(line)
+            returncode = proc.wait()
+        except KeyboardInterrupt:
+            _kill_group(proc)
+            raise RunInterrupted(f"run in {directory} interrupted; LIGGGHTS stopped") from None
+        finally:
+            if threading_is_main():
+                signal.signal(signal.SIGTERM, previous_term)
+            watcher.close()
+            (directory / "liggghts.pid").unlink(missing_ok=True)
+    log = directory / LOG_FILE
+    if returncode != 0:
+        err = _error_line(screen, log)
+        if returncode < 0:
+            reason = f"LIGGGHTS was killed by signal {-returncode} ({signal.Signals(-returncode).name})"
+        elif err:
+            reason = err
+        else:
+            reason = f"LIGGGHTS exited with status {returncode} and no ERROR line"
+        raise LiggghtsFailed(reason, log if log.exists() else screen, returncode)
+    return watcher
+
+
+def threading_is_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    for sig, wait in ((signal.SIGINT, 3), (signal.SIGTERM, 3), (signal.SIGKILL, 5)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(wait)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _count_frames(path: Path) -> int:
+    if not path.exists():
+        return 0
+    n = 0
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 24):
+            n += chunk.count(b"ITEM: TIMESTEP")
+    return n
+
+
+def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene) -> dict:
+    """Check what LIGGGHTS wrote: grain counts (LIGGGHTS can lose atoms and still exit 0), frames."""
+    stages = watcher.markers
+    log = directory / LOG_FILE
+    if "done" not in stages:
+        raise LiggghtsFailed("LIGGGHTS exited 0 but the deck did not reach its end", log)
+    settled, final = stages.get("settled", {}).get("grains"), stages["done"].get("grains")
+    fill = d.lattice_nx * d.lattice_nz
+    first = watcher.min_atoms.get("settle")
+    if first is not None and first < fill:
+        raise LiggghtsFailed(f"atoms were lost while settling: {first} of {fill} left", log)
+    if not final or final != settled:
+        raise LiggghtsFailed(f"atoms were lost: {final} grains at the end of {settled} settled "
+                             "(a timestep too large makes grains vanish without an error)", log)
+    strobe = directory / deck.strobe_file(scene)
+    if scene.output.dump_format == "text":
+        frames = _count_frames(strobe)
+        if frames != d.n_frames:
+            raise LiggghtsFailed(f"{strobe.name} holds {frames} frames, {d.n_frames} expected", log)
+    return {"grains": final, "frames": d.n_frames, "overlap_warnings": watcher.warnings}
+
+
+def liggghts_version(directory: Path) -> str | None:
+    try:
+        with open(directory / SCREEN_FILE, errors="replace") as f:
+            first = f.readline().strip()
+    except OSError:
+        return None
+    m = re.match(r"LIGGGHTS \((.*)\)", first)
+    return m.group(1) if m else first or None
+
+
+def _previous_attempts(manifest: dict | None) -> list[dict]:
+    if not manifest:
+        return []
+    keep = {k: manifest.get(k) for k in ("status", "reason", "started", "ended", "wall_s")}
+    return manifest.get("previous_attempts", []) + [keep]
+
+
+def run_scene(scene, directory: str | Path, *, np: int | None = None, force: bool = False,
+              profile: Profile | None = None, progress: bool | None = None, after=None) -> dict:
+    """Run one scene in `directory`; return its manifest.
+
+    A run folder whose manifest says `done` for the same scene is left as it is unless `force`;
+    a failed or interrupted one is started again. `after(directory, manifest)` runs once the
+    LIGGGHTS run is done (ingest, analysis) and may return entries to add to the manifest.
+    """
+    directory = Path(directory)
+    d = derive(scene)
+    np = np or scene.numerics.np
+    shash = scene_hash(scene)
+    old = read_manifest(directory)
+    if old and not force:
+        if old.get("scene_sha256") != shash and old.get("status") == "done":
+            raise EmbankmentError(f"{directory} holds a finished run of a different scene: "
+                                  "use --force to replace it, or another --out")
+        if old.get("status") == "done":
+            return old
+        pid = old.get("driver_pid")
+        if old.get("status") == "running" and pid and _alive(pid) and old.get("host") == socket.gethostname():
+            raise EmbankmentError(f"{directory} is being run by process {pid}")
+    profile = profile or Profile()
+    cmd = profile.command(np)  # fails early when the binary is missing
+    for name in (deck.strobe_file(scene), deck.FORCE_FILE, LOG_FILE, SCREEN_FILE):
+        (directory / name).unlink(missing_ok=True)
+    deck_hash = write_input(scene, directory, d)
+    manifest = {
+        "name": scene.name, "status": "running", "scene": scene.to_dict(), "scene_sha256": shash,
+        "derived": d.to_dict(), "deck_sha256": deck_hash, "files": output_files(scene),
+        "command": shlex.join(cmd), "np": np, "host": socket.gethostname(), "driver_pid": os.getpid(),
+        "started": _now(), "ended": None, "wall_s": None, "liggghts_version": None,
+        "previous_attempts": _previous_attempts(old),
+    }
+    write_json_atomic(directory / MANIFEST, manifest)
+    t0 = time.perf_counter()
+    total = 2 * d.settle_steps + (d.settle_steps if scene.lid else 0) + d.cycle_steps
+
+    def finish(status, **extra):
+        manifest.update(status=status, ended=_now(), wall_s=round(time.perf_counter() - t0, 3),
+                        liggghts_version=liggghts_version(directory), **extra)
+        write_json_atomic(directory / MANIFEST, manifest)
+
+    try:
+        watcher = execute(directory, np, profile, total_steps=total,
+                          steps_per_cycle=2 * d.steps_per_half_cycle, progress=progress)
+        results = read_results(directory, watcher, d, scene)
+    except RunInterrupted as e:
+        finish("interrupted", reason=str(e))
+        raise
+    except LiggghtsFailed as e:
+        finish("failed", reason=e.reason, log=str(e.log_path) if e.log_path else None)
+        raise
+    wall = time.perf_counter() - t0
+    manifest.update(results, particle_steps=watcher.particle_steps,
+                    particle_steps_per_s=round(watcher.particle_steps / wall, 1),
+                    liggghts_loop_s=round(watcher.loop_seconds, 3))
+    if after is not None:
+        manifest.update(after(directory, manifest) or {})
+    finish("done")
+    return manifest
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

@@ -1,0 +1,315 @@
+"""The scene: a validated, typed description of one cyclic-bulldozing simulation, loaded from TOML.
+
+Units are SI, angles in degrees (conventions: x from the wall's rest position into the pile, z up,
+y the thin direction). Every check happens here, before anything is rendered or run; the
+quantities derived from a scene (grain mass, timestep, steps per half cycle, box) are computed in
+`derived.py`, in one place.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import SceneError
+
+MODEL_KINDS = ("inplane", "plates")
+WAVEFORMS = ("cosine", "triangle")
+DUMP_FORMATS = ("text", "binary")
+DUMP_COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz",
+                "omegax", "omegay", "omegaz", "radius", "mass")
+REQUIRED_COLUMNS = ("id", "type", "x", "y", "z", "radius")
+
+
+def _rule(check, text: str, **extra):
+    return {"check": check, "rule": text, **extra}
+
+
+positive = _rule(lambda v: v > 0, "must be > 0")
+non_negative = _rule(lambda v: v >= 0, "must be >= 0")
+angle = _rule(lambda v: 0 <= v < 89, "must be an angle in degrees within [0, 89)")
+fraction = _rule(lambda v: 0 <= v <= 1, "must lie within [0, 1]")
+
+
+def spec(rule=None, default=dataclasses.MISSING, doc: str = ""):
+    meta = {"doc": doc}
+    if rule:
+        meta.update(rule)
+    if isinstance(default, list):
+        return field(default_factory=lambda d=default: list(d), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    length_m: float = spec(positive, doc="length of the pile from the wall's rest position to the far wall")
+    height_m: float = spec(positive, doc="pile height at the wall, h0")
+
+
+@dataclass(frozen=True)
+class Grains:
+    diameter_m: float = spec(positive, doc="mean grain diameter D")
+    density_kg_m3: float = spec(positive, doc="density of the grain material")
+    polydispersity: float = spec(_rule(lambda v: 0 <= v < 0.5, "must lie within [0, 0.5)"), 0.1,
+                                 doc="half-width of the uniform diameter distribution, relative to D")
+    length_m: float | None = spec(positive, None,
+                                  doc="cylinder length L (the layer thickness); default D")
+
+
+@dataclass(frozen=True)
+class Material:
+    youngs_modulus_pa: float = spec(_rule(lambda v: 1e4 <= v <= 1e12, "must lie within [1e4, 1e12] Pa"))
+    poisson_ratio: float = spec(_rule(lambda v: 0 <= v < 0.5, "must lie within [0, 0.5)"))
+    restitution: float = spec(_rule(lambda v: 0 < v <= 1, "must lie within (0, 1]"))
+    friction_deg: float = spec(angle, doc="grain-grain contact friction angle (atan of the coefficient); not the macroscopic phi")
+    wall_friction_deg: float = spec(angle, doc="grain-bulldozer contact friction angle")
+    plate_friction_deg: float | None = spec(angle, None, doc="grain-plate contact friction angle; default wall_friction_deg")
+    floor_friction_deg: float | None = spec(angle, None, doc="grain-floor contact friction angle; default friction_deg")
+    rolling_friction: float = spec(_rule(lambda v: 0 <= v < 1, "must lie within [0, 1)"), 0.0,
+                                   doc="rolling friction coefficient (epsd2 model) between grains; 0 switches it off")
+
+
+@dataclass(frozen=True)
+class Bulldozer:
+    amplitude_m: float = spec(positive, doc="peak-to-peak stroke x0")
+    period_s: float = spec(positive, doc="cycle period T")
+    cycles: int = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"))
+    waveform: str = spec(_rule(lambda v: v in WAVEFORMS, f"must be one of {', '.join(WAVEFORMS)}"),
+                         "cosine", doc="wall motion x(t): cosine = x0 (1 - cos wt)/2; triangle = constant speed")
+
+
+@dataclass(frozen=True)
+class Lid:
+    mass_kg: float = spec(positive, doc="mass of the free lid resting on the pile (per layer)")
+
+
+@dataclass(frozen=True)
+class Model:
+    kind: str = spec(_rule(lambda v: v in MODEL_KINDS, f"must be one of {', '.join(MODEL_KINDS)}"), "inplane",
+                     doc="inplane: spheres held in the x-z plane; plates: a monolayer between two glass plates")
+    seed: int = spec(_rule(lambda v: 0 <= v < 10**9, "must be an integer within [0, 1e9)"), 1)
+    plate_gap: float = spec(_rule(lambda v: 1.0 < v <= 2.0, "must lie within (1, 2] (in largest grain diameters)"),
+                            1.05, doc="plate gap in units of the largest grain diameter")
+
+
+@dataclass(frozen=True)
+class Numerics:
+    rayleigh_fraction: float = spec(_rule(lambda v: 0 < v <= 0.3, "must lie within (0, 0.3]: above, contacts are unresolved"),
+                                    0.15, doc="timestep as a fraction of the Rayleigh time of the smallest grain")
+    timestep_s: float | None = spec(positive, None, doc="explicit timestep; must respect the Rayleigh limit")
+    settle_s: float = spec(positive, 0.4, doc="time to settle the filled pile under gravity (twice: before and after trimming)")
+    skin_diameters: float = spec(_rule(lambda v: 0.05 <= v <= 2, "must lie within [0.05, 2]"), 0.3,
+                                 doc="neighbour skin in grain diameters")
+    np: int = spec(_rule(lambda v: 1 <= v <= 1024, "must be an integer within [1, 1024]"), 1,
+                   doc="MPI processes (mpirun -np)")
+    thermo_every: int | None = spec(_rule(lambda v: v >= 1, "must be >= 1"), None,
+                                    doc="thermo output interval in steps; default about 1% of a stage")
+
+
+@dataclass(frozen=True)
+class Output:
+    dump_format: str = spec(_rule(lambda v: v in DUMP_FORMATS, f"must be one of {', '.join(DUMP_FORMATS)}"), "text")
+    dump_columns: list = spec(_rule(lambda v: all(c in DUMP_COLUMNS for c in v) and all(c in v for c in REQUIRED_COLUMNS),
+                                    f"must list columns among {', '.join(DUMP_COLUMNS)}, including {', '.join(REQUIRED_COLUMNS)}"),
+                              ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"])
+    force_samples_per_cycle: int = spec(_rule(lambda v: 2 <= v <= 10000 and v % 2 == 0, "must be an even integer within [2, 10000]"), 100)
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    geometry: Geometry
+    grains: Grains
+    material: Material
+    bulldozer: Bulldozer
+    model: Model = field(default_factory=Model)
+    numerics: Numerics = field(default_factory=Numerics)
+    output: Output = field(default_factory=Output)
+    lid: Lid | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        if d["lid"] is None:
+            del d["lid"]
+        return _drop_none(d)
+
+    def replace(self, **changes) -> "Scene":
+        return dataclasses.replace(self, **changes)
+
+
+TABLES = {"geometry": Geometry, "grains": Grains, "material": Material, "bulldozer": Bulldozer,
+          "lid": Lid, "model": Model, "numerics": Numerics, "output": Output}
+REQUIRED_TABLES = ("geometry", "grains", "material", "bulldozer")
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+
+
+def _drop_none(d):
+    if isinstance(d, dict):
+        return {k: _drop_none(v) for k, v in d.items() if v is not None}
+    return d
+
+
+def _coerce(key: str, value, annotation: str, problems) -> Any:
+    """Check the TOML value's type against the field's annotation (given as a string)."""
+    base = annotation.replace(" | None", "")
+    if base == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            problems.append((key, value, "must be a number"))
+            return None
+        if not math.isfinite(value):
+            problems.append((key, value, "must be a finite number"))
+            return None
+        return float(value)
+    if base == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            problems.append((key, value, "must be an integer"))
+            return None
+        return value
+    if base == "str":
+        if not isinstance(value, str):
+            problems.append((key, value, "must be a string"))
+            return None
+        return value
+    if base == "list":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            problems.append((key, value, "must be a list of strings"))
+            return None
+        return value
+    raise TypeError(annotation)
+
+
+def _build_table(table: str, cls, raw: dict, problems) -> Any:
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    for key in raw:
+        if key not in known:
+            problems.append((f"[{table}] {key}", raw[key],
+                             f"unknown key; known keys: {', '.join(known)}"))
+    values = {}
+    for name, f in known.items():
+        key = f"[{table}] {name}"
+        if name not in raw:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                problems.append((key, None, "is required"))
+            continue
+        value = _coerce(key, raw[name], f.type, problems)
+        if value is None:
+            continue
+        check = f.metadata.get("check")
+        if check and not check(value):
+            problems.append((key, raw[name], f.metadata["rule"]))
+            continue
+        values[name] = value
+    try:
+        return cls(**values)
+    except TypeError:
+        return None  # a required key is missing: already reported
+
+
+def scene_from_dict(data: dict, source: str | None = None) -> Scene:
+    """Build and validate a scene from a dict of TOML tables; raise SceneError listing every problem."""
+    problems: list[tuple[str, object, str]] = []
+    if not isinstance(data, dict):
+        raise SceneError([("scene", data, "must be a table")], source)
+    for key in data:
+        if key != "name" and key not in TABLES:
+            problems.append((key, data[key], f"unknown key or table; known: name, {', '.join(TABLES)}"))
+    name = data.get("name")
+    if name is None:
+        problems.append(("name", None, "is required"))
+    elif not isinstance(name, str) or not NAME_RE.match(name):
+        problems.append(("name", name, "must be 1-100 characters of letters, digits, '_', '-', '.', starting with a letter or digit"))
+    parts = {}
+    for table, cls in TABLES.items():
+        raw = data.get(table)
+        if raw is None:
+            if table in REQUIRED_TABLES:
+                problems.append((f"[{table}]", None, "table is required"))
+            continue
+        if not isinstance(raw, dict):
+            problems.append((f"[{table}]", raw, "must be a table"))
+            continue
+        parts[table] = _build_table(table, cls, raw, problems)
+    if problems:
+        raise SceneError(problems, source)
+    scene = Scene(name=name, **parts)
+    _check_consistency(scene, source)
+    return scene
+
+
+def _check_consistency(scene: Scene, source: str | None) -> None:
+    """Rules that relate several keys; the derived quantities come from derived.py."""
+    from .derived import derive  # derived depends on scene's classes
+
+    g, gr, b, m = scene.geometry, scene.grains, scene.bulldozer, scene.model
+    problems = []
+    d_max = gr.diameter_m * (1 + gr.polydispersity)
+    if b.amplitude_m > 0.5 * g.length_m:
+        problems.append(("[bulldozer] amplitude_m", b.amplitude_m,
+                         f"must be at most half the pile length ({0.5 * g.length_m:g} m)"))
+    if b.amplitude_m > g.height_m:
+        problems.append(("[bulldozer] amplitude_m", b.amplitude_m,
+                         f"must be at most the pile height ({g.height_m:g} m)"))
+    if g.height_m < 4 * d_max:
+        problems.append(("[geometry] height_m", g.height_m, f"must hold at least 4 of the largest grains ({4 * d_max:g} m)"))
+    if g.length_m < 8 * d_max:
+        problems.append(("[geometry] length_m", g.length_m, f"must hold at least 8 of the largest grains ({8 * d_max:g} m)"))
+    if m.kind == "plates" and gr.length_m is not None and gr.length_m > m.plate_gap * d_max:
+        problems.append(("[grains] length_m", gr.length_m,
+                         f"grains wider than the plate gap ({m.plate_gap * d_max:g} m) cannot fit between the plates"))
+    if problems:
+        raise SceneError(problems, source)
+    d = derive(scene)
+    if d.n_grains_estimate < 50:
+        problems.append(("[geometry]", f"{g.length_m} x {g.height_m} m",
+                         f"holds about {d.n_grains_estimate} grains of {gr.diameter_m} m: at least 50 are needed"))
+    if d.n_grains_estimate > 5_000_000:
+        problems.append(("[geometry]", f"{g.length_m} x {g.height_m} m",
+                         f"holds about {d.n_grains_estimate} grains: more than 5e6 is beyond this driver"))
+    if scene.numerics.timestep_s is not None and d.rayleigh_fraction > 0.3:
+        problems.append(("[numerics] timestep_s", scene.numerics.timestep_s,
+                         f"is {d.rayleigh_fraction:.2f} of the Rayleigh time ({d.rayleigh_time_s:.3g} s): "
+                         "must be at most 0.3 of it for stable contacts"))
+    if d.steps_per_half_cycle < 50:
+        problems.append(("[bulldozer] period_s", b.period_s,
+                         f"gives only {d.steps_per_half_cycle} steps per half cycle: at least 50 are needed"))
+    if scene.numerics.np > 1 and scene.numerics.np > d.n_grains_estimate // 50:
+        problems.append(("[numerics] np", scene.numerics.np, "must leave at least 50 grains per process"))
+    if scene.lid is not None:
+        lid_x = g.length_m - b.amplitude_m - 2 * d_max
+        if lid_x < 4 * d_max:
+            problems.append(("[lid] mass_kg", scene.lid.mass_kg,
+                             "the lid needs a pile longer than the stroke by at least 6 grain diameters"))
+    if problems:
+        raise SceneError(problems, source)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a TOML scene file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise SceneError([("file", str(path), f"cannot be read: {e.strerror}")], str(path)) from e
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError([("file", str(path), f"is not valid TOML: {e}")], str(path)) from e
+    return scene_from_dict(data, source=str(path))
+
+
+def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
+    """Return a copy of scene tables with dotted-key overrides ("bulldozer.amplitude_m": 0.01)."""
+    import copy
+
+    out = copy.deepcopy(data)
+    for dotted, value in overrides.items():
+        *tables, key = dotted.split(".")
+        node = out
+        for t in tables:
+            node = node.setdefault(t, {})
+        node[key] = value
+    return out
