@@ -10,6 +10,7 @@ import sys
 COMMANDS = {
     "run": "liggghts_driver.run_cli",
     "deck": "liggghts_driver.deck_cli",
+    "theory": "analysis.theory_cli",
 }
 
 

@@ -242,7 +242,7 @@ def scene_from_dict(data: dict, source: str | None = None) -> Scene:
 
 def _check_consistency(scene: Scene, source: str | None) -> None:
     """Rules that relate several keys; the derived quantities come from derived.py."""
-    from .derived import derive  # derived depends on scene's classes
+    from .derived import GRAVITY_M_S2, derive
 
     g, gr, b, m = scene.geometry, scene.grains, scene.bulldozer, scene.model
     problems = []
@@ -273,9 +273,11 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
         problems.append(("[numerics] timestep_s", scene.numerics.timestep_s,
                          f"is {d.rayleigh_fraction:.2f} of the Rayleigh time ({d.rayleigh_time_s:.3g} s): "
                          "must be at most 0.3 of it for stable contacts"))
-    if d.steps_per_half_cycle < 50:
+    accel = 0.5 * b.amplitude_m * (2 * math.pi / b.period_s) ** 2
+    if accel > GRAVITY_M_S2:
         problems.append(("[bulldozer] period_s", b.period_s,
-                         f"gives only {d.steps_per_half_cycle} steps per half cycle: at least 50 are needed"))
+                         f"gives a peak wall acceleration of {accel:.3g} m/s^2: it must stay below g "
+                         "(beyond it the wall shakes the pile instead of bulldozing it)"))
     if scene.numerics.np > 1 and scene.numerics.np > d.n_grains_estimate // 50:
         problems.append(("[numerics] np", scene.numerics.np, "must leave at least 50 grains per process"))
     if scene.lid is not None:

@@ -1,0 +1,117 @@
+"""Diffusion about the mean flow: known D from Gaussian steps, and none from a pure shear."""
+
+import numpy as np
+import pytest
+
+from analysis.convection import cycle_displacements, grid_edges
+from analysis.diffusion import (
+    accumulated_paths,
+    diffusion_coefficients,
+    ensemble_msd,
+    fluctuations,
+    msd_per_grain,
+)
+
+L, H = 0.10, 0.06            # m
+A = 1.0e-5                   # m^2 per cycle, amplitude of the roll's stream function
+BIN = 0.005                  # m
+
+
+def trajectories(n_grains, n_cycles, velocity, sigma, seed=0):
+    """Stroboscopic positions (cycles + 1, grains, 3): x, z += velocity(x, z) + N(0, sigma^2)
+    per cycle; ``sigma`` is a float or one value per grain."""
+    rng = np.random.default_rng(seed)
+    sigma = np.broadcast_to(sigma, (n_grains,))[:, None]
+    pos = np.empty((n_cycles + 1, n_grains, 3))
+    pos[0] = rng.uniform([0, 0, 0], [L, 0.005, H], size=(n_grains, 3))
+    for n in range(n_cycles):
+        u, w = velocity(pos[n, :, 0], pos[n, :, 2])
+        noise = sigma * rng.normal(size=(n_grains, 2))
+        pos[n + 1] = pos[n]
+        pos[n + 1, :, 0] += u + noise[:, 0]
+        pos[n + 1, :, 2] += w + noise[:, 1]
+    return pos
+
+
+def roll(x, z):
+    u = A * np.pi / H * np.sin(np.pi * x / L) * np.cos(np.pi * z / H)
+    w = -A * np.pi / L * np.cos(np.pi * x / L) * np.sin(np.pi * z / H)
+    return u, w
+
+
+def shear(rate):
+    return lambda x, z: (rate * z, np.zeros_like(z))
+
+
+def analyse(strobe, max_lag=20):
+    start, step = cycle_displacements(strobe, frames_per_cycle=1)
+    edges = grid_edges(strobe, BIN)
+    return msd_per_grain(accumulated_paths(fluctuations(start, step, *edges)), max_lag)
+
+
+def test_msd_fft_equals_the_direct_average_over_time_origins():
+    paths = np.cumsum(np.random.default_rng(1).normal(size=(50, 7, 2)), axis=0)
+    msd = msd_per_grain(paths, max_lag=10)
+    assert msd.shape == (7, 10, 2)
+    for lag in (1, 4, 10):
+        direct = ((paths[lag:] - paths[:-lag]) ** 2).mean(axis=0)
+        np.testing.assert_allclose(msd[:, lag - 1], direct, rtol=1e-10)
+
+
+def test_diffusion_of_gaussian_steps_about_a_roll_within_five_percent():
+    sigma = 3e-4
+    grain_msd = analyse(trajectories(3000, 200, roll, sigma))
+    d = diffusion_coefficients(grain_msd).loc["all"]
+    expected = sigma**2 / 2                              # MSD = 2 D lag per component
+    for name in ("D_xx", "D_zz"):
+        assert d[name] == pytest.approx(expected, rel=0.05)
+        assert abs(d[name] - expected) < 4 * d[name + "_err"]
+        assert 0 < d[name + "_err"] < 0.03 * expected
+    msd = ensemble_msd(grain_msd)
+    assert msd.index.name == "lag_cycles" and msd.index[0] == 1
+    np.testing.assert_allclose(msd["msd_xx"] / msd.index, 2 * expected, rtol=0.05)
+
+
+def test_pure_shear_gives_no_diffusion_once_the_mean_flow_is_subtracted():
+    strobe = trajectories(2000, 100, shear(0.02), sigma=0.0)
+    d = diffusion_coefficients(analyse(strobe)).loc["all"]
+    assert abs(d["D_xx"]) < 1e-20 and abs(d["D_zz"]) < 1e-20
+
+    # without the subtraction, the same motion is ballistic: MSD ~ lag^2
+    raw = ensemble_msd(msd_per_grain(strobe[:, :, [0, 2]], max_lag=20))
+    exponent = np.polyfit(np.log(raw.index), np.log(raw["msd_xx"]), 1)[0]
+    assert exponent == pytest.approx(2.0, abs=0.01)
+    assert diffusion_coefficients(msd_per_grain(strobe[:, :, [0, 2]], 20))["D_xx"].iloc[0] > 1e-6
+
+
+def test_diffusion_per_region_separates_two_noise_levels():
+    sigma_low, sigma_high = 2e-4, 4e-4
+    rng = np.random.default_rng(2)
+    upper = rng.uniform(size=4000) < 0.5
+    strobe = trajectories(4000, 150, shear(0.01), np.where(upper, sigma_high, sigma_low), seed=3)
+    table = diffusion_coefficients(analyse(strobe), labels=upper)
+    assert list(table.index) == [False, True]
+    assert table.loc[False, "n_grains"] + table.loc[True, "n_grains"] == 4000
+    for region, sigma in ((False, sigma_low), (True, sigma_high)):
+        for name in ("D_xx", "D_zz"):
+            assert table.loc[region, name] == pytest.approx(sigma**2 / 2, rel=0.05)
+    per_region = ensemble_msd(analyse(strobe), labels=upper)
+    assert per_region.index.names == ["region", "lag_cycles"]
+
+
+def test_fit_lags_restrict_the_fit_and_need_two_lags():
+    lags = np.arange(1, 11)
+    grain_msd = np.stack([2 * 1e-8 * lags + 5e-9 * (lags > 5) * (lags - 5) ** 2] * 2, axis=-1)
+    grain_msd = np.broadcast_to(grain_msd, (3, 10, 2))
+    early = diffusion_coefficients(grain_msd, fit_lags=(1, 5), n_bootstrap=10)
+    assert early.loc["all", "D_xx"] == pytest.approx(1e-8)
+    assert diffusion_coefficients(grain_msd, n_bootstrap=10).loc["all", "D_xx"] > 1.5e-8
+    with pytest.raises(ValueError, match="fewer than two"):
+        diffusion_coefficients(grain_msd, fit_lags=(4, 4))
+
+
+def test_msd_refuses_incomplete_paths():
+    paths = np.zeros((10, 2, 2))
+    paths[3, 1, 0] = np.nan
+    with pytest.raises(ValueError, match="complete tracks"):
+        msd_per_grain(paths)

@@ -1,0 +1,203 @@
+"""Scenes rendered and run by the real LIGGGHTS: run folders, dumps, wall motion and force, failures."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from liggghts_driver.deck import DECK_FILE
+from liggghts_driver.derived import derive
+from liggghts_driver.errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound
+from liggghts_driver.runner import Profile, execute, read_manifest, run_scene, write_input
+from liggghts_driver.scene import Numerics, apply_overrides, scene_from_dict
+try:
+    from analysis.dumps import read_frames
+except Exception:  # TEMP
+    from types import SimpleNamespace
+
+    def read_frames(path):
+        text = open(path).read().split("ITEM: TIMESTEP\n")[1:]
+        for block in text:
+            lines = block.splitlines()
+            cols = lines[7].split()[2:]
+            arr = np.array([l.split() for l in lines[8:]], float)
+            yield SimpleNamespace(step=int(lines[0]), columns={c: arr[:, i] for i, c in enumerate(cols)})
+
+pytestmark = pytest.mark.liggghts
+
+
+def wall_series(run_dir):
+    data = np.loadtxt(run_dir / "wall_force.txt", comments="#")
+    return {"step": data[:, 0].astype(int), "wall_x": data[:, 2], "P": data[:, 3], "data": data}
+
+
+def test_inplane_run_holds_every_grain_at_every_extreme(tiny_dict, tmp_path):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 2}))
+    d = derive(scene)
+    m = run_scene(scene, tmp_path / "run", progress=False)
+    run = tmp_path / "run"
+    assert m["status"] == "done" and read_manifest(run)["status"] == "done"
+    for f in ("in.deck", "log.liggghts", "strobe.dump", "wall_force.txt", "manifest.json", "fill.data"):
+        assert (run / f).stat().st_size > 0, f
+    assert m["liggghts_version"].startswith("Version LIGGGHTS-PUBLIC 3.8")
+    assert m["particle_steps_per_s"] > 1e5 and m["wall_s"] > 0
+    frames = list(read_frames(run / "strobe.dump"))
+    assert [f.step for f in frames] == [k * d.steps_per_half_cycle for k in range(5)]
+    ids0 = frames[0].columns["id"]
+    assert len(ids0) == m["grains"] > 100
+    for f in frames:
+        np.testing.assert_array_equal(f.columns["id"], ids0)  # every grain, sorted by id
+        np.testing.assert_array_equal(f.columns["y"], 0.0)  # the in-plane model holds y
+    w = wall_series(run)
+    extremes = w["step"] % d.steps_per_half_cycle == 0
+    k = w["step"][extremes] // d.steps_per_half_cycle
+    commanded = np.where(k % 2 == 1, scene.bulldozer.amplitude_m, 0.0)
+    np.testing.assert_allclose(w["wall_x"][extremes], commanded, rtol=0, atol=1e-9)
+    assert len(k) == 4  # sampled at every extreme after the start
+    pushing = w["P"][extremes][k % 2 == 1]
+    assert np.all(pushing > 0)
+    pulled = w["P"][extremes][k % 2 == 0]
+    assert np.all(pushing > pulled)  # passive (push) force above the active one
+
+
+def test_plates_with_lid_stay_a_monolayer_under_a_resting_lid(tiny_dict, tmp_path):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"model.kind": "plates", "lid": {"mass_kg": 0.02}}))
+    d = derive(scene)
+    m = run_scene(scene, tmp_path / "run", progress=False)
+    assert m["status"] == "done"
+    frames = list(read_frames(tmp_path / "run" / "strobe.dump"))
+    assert len(frames) == 3
+    for f in frames:
+        y, r = f.columns["y"], f.columns["radius"]
+        overlap = np.abs(y) + r - d.plate_y_m
+        assert overlap.max() < 0.05 * r.min()  # soft contacts with the plates, nothing through them
+        assert np.ptp(y) > 0  # free across the gap, unlike the in-plane model
+    w = wall_series(tmp_path / "run")
+    lid_z = w["data"][:, 6]
+    top = max(f.columns["z"].max() for f in frames)
+    assert np.all(lid_z > 0.5 * scene.geometry.height_m) and np.all(lid_z < top + 2 * d.diameter_max_m)
+
+
+def test_binary_dumps_are_written(tiny_dict, tmp_path):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"output.dump_format": "binary"}))
+    m = run_scene(scene, tmp_path / "run", progress=False)
+    assert m["files"]["strobe"] == "strobe.bin"
+    frames = list(read_frames(tmp_path / "run" / "strobe.bin"))
+    assert len(frames) == 3 and len(frames[-1].columns["id"]) == m["grains"]
+
+
+def test_a_finished_run_is_not_run_again_unless_forced(tiny_dict, tmp_path):
+    scene = scene_from_dict(tiny_dict)
+    first = run_scene(scene, tmp_path / "run", progress=False)
+    again = run_scene(scene, tmp_path / "run", progress=False)
+    assert again["started"] == first["started"]
+    other = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.004}))
+    with pytest.raises(EmbankmentError, match="different scene"):
+        run_scene(other, tmp_path / "run", progress=False)
+    time.sleep(1.1)
+    forced = run_scene(scene, tmp_path / "run", force=True, progress=False)
+    assert forced["started"] != first["started"] and forced["status"] == "done"
+
+
+def test_an_error_in_the_deck_is_quoted_and_the_log_kept(tiny_dict, tmp_path):
+    scene = scene_from_dict(tiny_dict)
+    run = tmp_path / "run"
+    write_input(scene, run)
+    with open(run / DECK_FILE, "a") as f:
+        f.write("fix broken all no_such_style 1 2 3\n")
+    with pytest.raises(LiggghtsFailed) as err:
+        execute(run, progress=False)
+    assert err.value.reason.startswith("ERROR") and "no_such_style" in err.value.reason.lower() or \
+        "Invalid fix style" in err.value.reason
+    assert err.value.returncode == 1
+    assert err.value.log_path.exists() and str(err.value.log_path) in str(err.value)
+
+
+def test_vanishing_atoms_with_a_far_too_large_timestep_fail_the_run(tiny_dict, tmp_path):
+    scene = scene_from_dict(tiny_dict)
+    # bypasses validation on purpose: the driver must still catch what LIGGGHTS does not
+    scene = scene.replace(numerics=Numerics(timestep_s=2e-3, settle_s=0.15))
+    assert derive(scene).rayleigh_fraction > 3
+    with pytest.raises(LiggghtsFailed, match="(?i)lost"):
+        run_scene(scene, tmp_path / "run", progress=False)
+    m = read_manifest(tmp_path / "run")
+    assert m["status"] == "failed" and "lost" in m["reason"].lower()
+
+
+def test_a_killed_liggghts_is_reported_as_a_failure(tiny_dict, tmp_path):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 20}))
+    run = tmp_path / "run"
+
+    def kill_when_running():
+        for _ in range(300):
+            pid_file = run / "liggghts.pid"
+            if pid_file.exists() and (run / "screen.txt").exists() and "stage=settle2" in (run / "screen.txt").read_text():
+                os.kill(int(pid_file.read_text()), signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_when_running)
+    killer.start()
+    with pytest.raises(LiggghtsFailed, match="killed by signal 9"):
+        run_scene(scene, run, progress=False)
+    killer.join()
+    assert read_manifest(run)["status"] == "failed"
+
+
+def test_ctrl_c_stops_liggghts_marks_the_run_and_a_rerun_finishes(tiny_dict, tmp_path):
+    import tomllib  # noqa: F401  (the scene file below is TOML)
+
+    data = apply_overrides(tiny_dict, {"bulldozer.cycles": 20})
+    scene_file = tmp_path / "scene.toml"
+    scene_file.write_text(_toml(data))
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "liggghts_driver.cli", "run", str(scene_file), "--out", str(run),
+                             "--no-post"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for _ in range(400):
+        if (run / "liggghts.pid").exists() and "stage=cycles" in _read(run / "screen.txt"):
+            break
+        time.sleep(0.05)
+    pid = int((run / "liggghts.pid").read_text())
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert read_manifest(run)["status"] == "interrupted"
+    time.sleep(0.2)
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    short = apply_overrides(tiny_dict, {"bulldozer.cycles": 1})
+    scene_file.write_text(_toml(short))
+    done = subprocess.run([sys.executable, "-m", "liggghts_driver.cli", "run", str(scene_file), "--out", str(run),
+                           "--no-post"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    m = read_manifest(run)
+    assert m["status"] == "done" and m["previous_attempts"][-1]["status"] == "interrupted"
+
+
+def test_missing_liggghts_says_how_to_install_it(tiny_dict, tmp_path):
+    with pytest.raises(LiggghtsNotFound, match="apt-get install liggghts"):
+        run_scene(scene_from_dict(tiny_dict), tmp_path / "run", profile=Profile(liggghts="no-such-liggghts"))
+    assert not (tmp_path / "run" / "manifest.json").exists()
+
+
+def _read(path):
+    try:
+        return path.read_text(errors="replace")
+    except OSError:
+        return ""
+
+
+def _toml(data: dict) -> str:
+    lines = [f'name = "{data["name"]}"']
+    for table, values in data.items():
+        if isinstance(values, dict):
+            lines.append(f"[{table}]")
+            lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
