@@ -266,7 +266,6 @@ def test_cli_bad_input_exits_2_naming_option_value_and_rule(theory, args, messag
     assert message in err
 
 
-@pytest.mark.slow
 def test_cli_figures_writes_the_pngs_and_table_1(theory, tmp_path):
     code, out, _ = theory("--figures", tmp_path / "fig")
     assert code == 0
