@@ -16,6 +16,8 @@ DECK_FILE = "in.deck"
 WALL_STL = "bulldozer.stl"
 FORCE_FILE = "wall_force.txt"
 FILL_FILE = "fill.data"
+SETTLED_FILE = "settled.data"
+PACKING_FILE = "packing.data"
 TRIANGLE_ORDER = 15  # odd harmonics kept in the triangle wave (1, 3, ..., 29)
 
 
@@ -69,7 +71,7 @@ def _dump_format(columns: list[str]) -> str:
     return " ".join("%d" if c in ("id", "type") else "%.10e" for c in columns)
 
 
-def context(scene: Scene, d: Derived | None = None) -> dict:
+def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> dict:
     d = d or derive(scene)
     mat = scene.material
     T = {"grain": dv.TYPE_GRAIN, "bulldozer": dv.TYPE_BULLDOZER, "floor": dv.TYPE_FLOOR,
@@ -94,6 +96,7 @@ def context(scene: Scene, d: Derived | None = None) -> dict:
         "types": T, "n_types": dv.N_TYPES,
         "restitution": _pair_matrix({}, mat.restitution), "friction": friction, "rolling": rolling,
         "thermo_every": thermo, "motion": motion_command(scene),
+        "packing": packing, "packing_file": PACKING_FILE, "settled_file": SETTLED_FILE,
         "fill_file": FILL_FILE, "fill_count": d.lattice_nx * d.lattice_nz,
         "wall_stl": WALL_STL, "strobe_file": strobe_file(scene), "force_file": FORCE_FILE,
         "dump_columns": columns,
@@ -101,8 +104,9 @@ def context(scene: Scene, d: Derived | None = None) -> dict:
     }
 
 
-def render_deck(scene: Scene, d: Derived | None = None) -> str:
-    return _environment().get_template(TEMPLATE).render(**context(scene, d))
+def render_deck(scene: Scene, d: Derived | None = None, packing: bool = False) -> str:
+    """The deck; with `packing`, it starts from a settled pile (packing.data) instead of the lattice."""
+    return _environment().get_template(TEMPLATE).render(**context(scene, d, packing))
 
 
 def wall_stl(scene: Scene, d: Derived | None = None) -> str:

@@ -82,17 +82,32 @@ def scene_hash(scene) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def packing_key(scene) -> str:
+    """Hash of what the filled and settled pile depends on: runs with the same key can share it."""
+    d = scene.to_dict()
+    numerics = {k: v for k, v in d["numerics"].items() if k in ("rayleigh_fraction", "timestep_s", "settle_s")}
+    part = {k: d[k] for k in ("geometry", "grains", "material", "model")} | {"numerics": numerics}
+    return hashlib.sha256(json.dumps(part, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def output_files(scene) -> dict[str, str]:
-    return {"deck": deck.DECK_FILE, "fill": deck.FILL_FILE, "wall_stl": deck.WALL_STL,
+    return {"deck": deck.DECK_FILE, "fill": deck.FILL_FILE, "settled": deck.SETTLED_FILE, "wall_stl": deck.WALL_STL,
             "log": LOG_FILE, "screen": SCREEN_FILE, "strobe": deck.strobe_file(scene),
             "wall_force": deck.FORCE_FILE, "scene": SCENE_FILE}
 
 
-def write_input(scene, directory: Path, d: Derived | None = None) -> str:
-    """Write the deck and its inputs into the run folder; return the deck's sha256."""
+def write_input(scene, directory: Path, d: Derived | None = None, packing: Path | None = None) -> str:
+    """Write the deck and its inputs into the run folder; return the deck's sha256.
+
+    With `packing` (a settled pile written by an earlier run), the deck starts from a copy of it.
+    """
     directory.mkdir(parents=True, exist_ok=True)
     d = d or derive(scene)
-    text = deck.render_deck(scene, d)
+    if packing is not None:
+        tmp = directory / (deck.PACKING_FILE + ".tmp")
+        shutil.copyfile(packing, tmp)
+        os.replace(tmp, directory / deck.PACKING_FILE)
+    text = deck.render_deck(scene, d, packing=packing is not None)
     write_text_atomic(directory / deck.DECK_FILE, text)
     write_text_atomic(directory / deck.WALL_STL, deck.wall_stl(scene, d))
     write_text_atomic(directory / deck.FILL_FILE, deck.fill_data(scene, d))
@@ -190,7 +205,7 @@ def _count_frames(path: Path) -> int:
     return n
 
 
-def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene) -> dict:
+def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packing: bool = False) -> dict:
     """Check what LIGGGHTS wrote: grain counts (LIGGGHTS can lose atoms and still exit 0), frames."""
     stages = watcher.markers
     log = directory / LOG_FILE
@@ -199,7 +214,7 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene) -> dic
     settled, final = stages.get("settled", {}).get("grains"), stages["done"].get("grains")
     fill = d.lattice_nx * d.lattice_nz
     first = watcher.min_atoms.get("settle")
-    if first is not None and first < fill:
+    if not packing and first is not None and first < fill:
         raise LiggghtsFailed(f"atoms were lost while settling: {first} of {fill} left", log)
     if not final or final != settled:
         raise LiggghtsFailed(f"atoms were lost: {final} grains at the end of {settled} settled "
@@ -230,12 +245,15 @@ def _previous_attempts(manifest: dict | None) -> list[dict]:
 
 
 def run_scene(scene, directory: str | Path, *, np: int | None = None, force: bool = False,
-              profile: Profile | None = None, progress: bool | None = None, after=None) -> dict:
+              profile: Profile | None = None, progress: bool | None = None, after=None,
+              packing: str | Path | None = None) -> dict:
     """Run one scene in `directory`; return its manifest.
 
     A run folder whose manifest says `done` for the same scene is left as it is unless `force`;
     a failed or interrupted one is started again. `after(directory, manifest)` runs once the
     LIGGGHTS run is done (ingest, analysis) and may return entries to add to the manifest.
+    `packing`: the `settled.data` of a finished run with the same `packing_key`, to start from
+    instead of filling and settling again.
     """
     directory = Path(directory)
     d = derive(scene)
@@ -253,19 +271,24 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
             raise EmbankmentError(f"{directory} is being run by process {pid}")
     profile = profile or Profile()
     cmd = profile.command(np)  # fails early when the binary is missing
-    for name in (deck.strobe_file(scene), deck.FORCE_FILE, LOG_FILE, SCREEN_FILE):
+    for name in (deck.strobe_file(scene), deck.FORCE_FILE, LOG_FILE, SCREEN_FILE, deck.SETTLED_FILE,
+                 deck.PACKING_FILE):
         (directory / name).unlink(missing_ok=True)
-    deck_hash = write_input(scene, directory, d)
+    packing = Path(packing) if packing is not None else None
+    if packing is not None and not packing.is_file():
+        raise EmbankmentError(f"packing file {packing} does not exist")
+    deck_hash = write_input(scene, directory, d, packing)
     manifest = {
         "name": scene.name, "status": "running", "scene": scene.to_dict(), "scene_sha256": shash,
         "derived": d.to_dict(), "deck_sha256": deck_hash, "files": output_files(scene),
         "command": shlex.join(cmd), "np": np, "host": socket.gethostname(), "driver_pid": os.getpid(),
         "started": _now(), "ended": None, "wall_s": None, "liggghts_version": None,
-        "previous_attempts": _previous_attempts(old),
+        "previous_attempts": _previous_attempts(old), "packing_key": packing_key(scene),
+        "packing_source": str(packing) if packing is not None else None,
     }
     write_json_atomic(directory / MANIFEST, manifest)
     t0 = time.perf_counter()
-    total = 2 * d.settle_steps + (d.settle_steps if scene.lid else 0) + d.cycle_steps
+    total = (0 if packing else 2 * d.settle_steps) + (d.settle_steps if scene.lid else 0) + d.cycle_steps
 
     def finish(status, **extra):
         manifest.update(status=status, ended=_now(), wall_s=round(time.perf_counter() - t0, 3),
@@ -275,7 +298,7 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
     try:
         watcher = execute(directory, np, profile, total_steps=total,
                           steps_per_cycle=2 * d.steps_per_half_cycle, progress=progress)
-        results = read_results(directory, watcher, d, scene)
+        results = read_results(directory, watcher, d, scene, packing=packing is not None)
     except RunInterrupted as e:
         finish("interrupted", reason=str(e))
         raise

@@ -315,3 +315,37 @@ def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
             node = node.setdefault(t, {})
         node[key] = value
     return out
+
+
+def scene_reference() -> str:
+    """Markdown reference of every scene key: type, default, rule and meaning (docs/scene.md)."""
+    out = ["# Scene file reference", "",
+           "Generated from `liggghts_driver/scene.py` (`python -m liggghts_driver.scene`).",
+           "SI units, angles in degrees. `name` (letters, digits, `_-.`) is required.", ""]
+    for table, cls in TABLES.items():
+        need = "required" if table in REQUIRED_TABLES else "optional"
+        out += [f"## [{table}] ({need})", "", "| key | type | default | rule | meaning |", "|---|---|---|---|---|"]
+        for f in dataclasses.fields(cls):
+            if f.default is not dataclasses.MISSING:
+                default = "derived" if f.default is None else f"`{f.default}`"
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f"`{f.default_factory()}`"
+            else:
+                default = "required"
+            out.append(f"| `{f.name}` | {f.type.replace(' | None', '')} | {default} | "
+                       f"{f.metadata.get('rule', '')} | {f.metadata.get('doc', '')} |")
+        out.append("")
+    out += ["## Rules across keys", "",
+            "- `amplitude_m` at most half of `length_m` and at most `height_m`;",
+            "- `height_m` at least 4 and `length_m` at least 8 of the largest grains, D (1 + polydispersity);",
+            "- at least 50 grains in the pile (and at most 5e6), at least 50 grains per MPI process;",
+            "- `plates`: grains no longer than the plate gap;",
+            "- the timestep (given or derived) at most 0.3 of the Rayleigh time of the smallest grain;",
+            "  it is then shortened so that a half period is a whole number of steps (the extremes fall on steps);",
+            "- the peak wall acceleration x0/2 (2 pi / T)^2 below g;",
+            "- a lid needs a pile longer than the stroke by at least 6 grain diameters.", ""]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(scene_reference(), end="")

@@ -201,3 +201,54 @@ def _toml(data: dict) -> str:
             lines.append(f"[{table}]")
             lines += [f"{k} = {json.dumps(v)}" for k, v in values.items()]
     return "\n".join(lines) + "\n"
+
+
+def commanded_wall_x(scene, t):
+    """The wall position the move/mesh fix is given, from the coefficients in the deck."""
+    from liggghts_driver.deck import motion_command
+
+    words = motion_command(scene).split()
+    n = int(words[words.index("order") + 1])
+    amps = np.array(words[words.index("amplitude") + 1:][:n], float)
+    periods = np.array(words[words.index("period") + 1:][:n], float)
+    phase = 2 * np.pi * np.asarray(t)[:, None] / periods
+    return (amps * (np.cos(phase) - 1)).sum(axis=1)
+
+
+@pytest.mark.parametrize("overrides", [{"bulldozer.waveform": "triangle"}, {"numerics.np": 2}],
+                         ids=["triangle-wave", "mpirun-np2"])
+def test_wall_follows_the_commanded_motion_for_each_waveform_and_process_count(tiny_dict, tmp_path, overrides):
+    scene = scene_from_dict(apply_overrides(tiny_dict, overrides))
+    d = derive(scene)
+    m = run_scene(scene, tmp_path / "run", progress=False)
+    assert m["status"] == "done" and m["np"] == scene.numerics.np
+    if scene.numerics.np > 1:
+        assert m["command"].split()[1:3] == ["-np", "2"]
+    w = wall_series(tmp_path / "run")
+    # the mesh's reference point is reported half a step ahead of the printed step; the mesh is
+    # integrated step by step, so it follows the command to a few 1e-9 m
+    t = (w["step"] + 0.5) * d.timestep_s
+    np.testing.assert_allclose(w["wall_x"], commanded_wall_x(scene, t), rtol=0, atol=1e-8)
+    extremes = w["step"] % d.steps_per_half_cycle == 0
+    k = w["step"][extremes] // d.steps_per_half_cycle
+    np.testing.assert_allclose(commanded_wall_x(scene, k * scene.bulldozer.period_s / 2),
+                               np.where(k % 2 == 1, scene.bulldozer.amplitude_m, 0.0), rtol=0, atol=1e-12)
+    assert len(list(read_frames(tmp_path / "run" / "strobe.dump"))) == d.n_frames
+
+
+def test_a_settled_packing_is_reused_by_a_run_with_another_stroke(tiny_dict, tmp_path):
+    from liggghts_driver.runner import packing_key
+
+    first_scene = scene_from_dict(tiny_dict)
+    first = run_scene(first_scene, tmp_path / "a", progress=False)
+    settled = tmp_path / "a" / "settled.data"
+    assert settled.stat().st_size > 0
+    other = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.003, "lid": {"mass_kg": 0.02}}))
+    assert packing_key(other) == packing_key(first_scene)
+    assert packing_key(scene_from_dict(apply_overrides(tiny_dict, {"model.seed": 9}))) != packing_key(first_scene)
+    second = run_scene(other, tmp_path / "b", progress=False, packing=settled)
+    assert second["status"] == "done" and second["grains"] == first["grains"]
+    assert "stage=settle2" not in (tmp_path / "b" / "screen.txt").read_text()
+    assert second["particle_steps"] < first["particle_steps"]
+    f0 = next(iter(read_frames(tmp_path / "b" / "strobe.dump")))
+    np.testing.assert_array_equal(np.sort(f0.columns["id"]), np.sort(next(iter(read_frames(tmp_path / "a" / "strobe.dump"))).columns["id"]))

@@ -123,3 +123,11 @@ def test_a_file_that_is_not_toml_is_reported(tmp_path):
 
     with pytest.raises(SceneError, match="is not valid TOML"):
         load_scene(bad)
+
+
+def test_the_scene_reference_in_docs_is_current():
+    from pathlib import Path
+
+    from liggghts_driver.scene import scene_reference
+
+    assert (Path(__file__).parent.parent / "docs" / "scene.md").read_text() == scene_reference()

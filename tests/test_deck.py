@@ -1,0 +1,70 @@
+"""The rendered deck: strict templates, readable, every scene value where LIGGGHTS reads it."""
+from __future__ import annotations
+
+import jinja2
+import pytest
+
+from liggghts_driver import deck
+from liggghts_driver.derived import derive
+from liggghts_driver.scene import apply_overrides, scene_from_dict
+
+
+def test_a_missing_template_variable_is_an_error_not_an_empty_string(tiny_dict):
+    scene = scene_from_dict(tiny_dict)
+    ctx = deck.context(scene)
+    del ctx["motion"]
+    with pytest.raises(jinja2.UndefinedError):
+        deck._environment().get_template(deck.TEMPLATE).render(**ctx)
+
+
+def test_deck_names_its_values_and_comments_its_stages(tiny_dict):
+    scene = scene_from_dict(tiny_dict)
+    d = derive(scene)
+    text = deck.render_deck(scene)
+    assert f"variable nhalf      equal {d.steps_per_half_cycle}" in text
+    assert "# ---------------------------------------------------------------- cycles" in text
+    assert "read_data       fill.data" in text
+    assert "dump_modify     strobe sort id" in text
+    assert "setforce NULL 0.0 NULL" in text and "yplane" not in text
+    assert "rigid" not in text and "rolling_friction" not in text
+
+
+def test_plates_lid_and_rolling_friction_change_the_deck(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"model.kind": "plates", "lid": {"mass_kg": 0.02},
+                                                        "material.rolling_friction": 0.1}))
+    text = deck.render_deck(scene)
+    assert text.count("primitive type 4 yplane") == 2 and "setforce" not in text
+    assert "fix lidbody     lid rigid single" in text and "neigh_modify    exclude type 5 5" in text
+    assert "rolling_friction epsd2" in text and "coefficientRollingFriction" in text
+
+
+def test_wall_friction_is_separate_from_grain_friction(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"material.friction_deg": 30.0,
+                                                        "material.wall_friction_deg": 5.0}))
+    ctx = deck.context(scene)
+    mu = ctx["friction"]
+    assert float(mu[0][0]) == pytest.approx(0.57735, abs=1e-5)  # grain-grain tan 30
+    assert float(mu[0][1]) == pytest.approx(0.087489, abs=1e-5)  # grain-bulldozer tan 5
+
+
+def test_fill_lattice_is_reproducible_and_inside_the_box(tiny_dict):
+    scene = scene_from_dict(tiny_dict)
+    d = derive(scene)
+    a, b = deck.fill_data(scene), deck.fill_data(scene)
+    assert a == b
+    other = deck.fill_data(scene_from_dict(apply_overrides(tiny_dict, {"model.seed": 4})))
+    assert other != a
+    rows = [line.split() for line in a.split("Atoms\n\n")[1].splitlines()]
+    assert len(rows) == d.lattice_nx * d.lattice_nz
+    diam = [float(r[2]) for r in rows]
+    x = [float(r[4]) for r in rows]
+    assert min(diam) >= d.diameter_min_m and max(diam) <= d.diameter_max_m
+    assert min(x) - max(diam) / 2 > 0 and max(x) + max(diam) / 2 < scene.geometry.length_m
+
+
+def test_triangle_harmonics_sum_to_the_stroke(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.waveform": "triangle"}))
+    words = deck.motion_command(scene).split()
+    n = int(words[words.index("order") + 1])
+    amps = [float(w) for w in words[words.index("amplitude") + 1: words.index("amplitude") + 1 + n]]
+    assert sum(-2 * a for a in amps) == pytest.approx(scene.bulldozer.amplitude_m, rel=1e-12)
