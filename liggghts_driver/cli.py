@@ -11,6 +11,7 @@ COMMANDS = {
     "run": "liggghts_driver.run_cli",
     "deck": "liggghts_driver.deck_cli",
     "theory": "analysis.theory_cli",
+    "ingest": "analysis.ingest_cli",
 }
 
 

@@ -62,6 +62,7 @@ class Derived:
     lid_sphere_density_kg_m3: float | None
     seeds: tuple[int, int]  # primes above 10000 for LIGGGHTS' random()
     particle_steps_estimate: float
+    inertial_number: float  # estimate at the wall's top speed, sheared over h0, at mid-depth pressure
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -138,4 +139,16 @@ def derive(scene) -> Derived:
         lid_count=lid_fields[3], lid_sphere_density_kg_m3=lid_fields[4],
         seeds=(s1, s2),
         particle_steps_estimate=float(n_est) * (cycle_steps + 2 * settle_steps),
+        inertial_number=inertial_number(scene),
     )
+
+
+def inertial_number(scene) -> float:
+    """I = gamma_dot D / sqrt(p / rho): quasi-static below about 1e-3, dynamic above about 1e-2."""
+    b, g, gr = scene.bulldozer, scene.geometry, scene.grains
+    top_speed = math.pi * b.amplitude_m / b.period_s
+    rho_bulk = RANDOM_AREA_FRACTION * gr.density_kg_m3
+    pressure = rho_bulk * GRAVITY_M_S2 * g.height_m / 2
+    if scene.lid is not None:
+        pressure += scene.lid.mass_kg * GRAVITY_M_S2 / (g.length_m * (gr.length_m or gr.diameter_m))
+    return top_speed / g.height_m * gr.diameter_m / math.sqrt(pressure / gr.density_kg_m3)

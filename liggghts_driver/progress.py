@@ -5,9 +5,11 @@ import re
 
 from tqdm import tqdm
 
+# printed by viblin for every move/mesh fix, and harmless
+IGNORED_WARNINGS = ("Movement type wiggle requires only",)
 MARKER = re.compile(r"^EMBANKMENT stage=(\w+)(.*)$")
 LOOP = re.compile(r"^Loop time of ([\d.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
-THERMO_COLUMNS = 6  # step atoms ke c_rke v_P v_wallx, as the deck's thermo_style sets them
+THERMO_COLUMNS = 7  # step atoms ke c_rke v_P v_wallx c_maxdelta, as the deck's thermo_style sets them
 
 
 class LogWatcher:
@@ -17,6 +19,7 @@ class LogWatcher:
                  enabled: bool | None = None):
         self.markers: dict[str, dict[str, int]] = {}
         self.min_atoms: dict[str, int] = {}
+        self.max_overlap_m: dict[str, float] = {}
         self.warnings: list[str] = []
         self.loop_seconds = 0.0
         self.particle_steps = 0
@@ -45,6 +48,8 @@ class LogWatcher:
             self.particle_steps += int(m.group(3)) * int(m.group(4))
             return
         if line.startswith("WARNING"):
+            if any(w in line for w in IGNORED_WARNINGS):
+                return
             if len(self.warnings) < 50 and line not in self.warnings:
                 self.warnings.append(line)
             return
@@ -52,6 +57,11 @@ class LogWatcher:
         if len(parts) == THERMO_COLUMNS and parts[0].isdigit() and parts[1].isdigit() and self.stage:
             step, atoms = int(parts[0]), int(parts[1])
             self.min_atoms[self.stage] = min(atoms, self.min_atoms.get(self.stage, atoms))
+            try:
+                overlap = float(parts[6])
+            except ValueError:
+                overlap = float("nan")
+            self.max_overlap_m[self.stage] = max(overlap, self.max_overlap_m.get(self.stage, overlap))
             self.bar.n = self._done_before + step
             if self.stage == "cycles" and self.steps_per_cycle:
                 self.bar.set_postfix_str(f"cycle {step / self.steps_per_cycle:.2f}", refresh=False)

@@ -29,6 +29,7 @@ MANIFEST = "manifest.json"
 SCENE_FILE = "scene.json"
 SCREEN_FILE = "screen.txt"
 LOG_FILE = "log.liggghts"
+OVERLAP_WARN = 0.01  # of the mean diameter
 INSTALL_HINT = ("install Debian's LIGGGHTS and Open MPI: "
                 "sudo apt-get install liggghts openmpi-bin (or run `make setup`)")
 
@@ -224,7 +225,14 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packin
         frames = _count_frames(strobe)
         if frames != d.n_frames:
             raise LiggghtsFailed(f"{strobe.name} holds {frames} frames, {d.n_frames} expected", log)
-    return {"grains": final, "frames": d.n_frames, "overlap_warnings": watcher.warnings}
+    overlap = max(watcher.max_overlap_m.values(), default=float("nan"))
+    rel = overlap / scene.grains.diameter_m
+    warnings = list(watcher.warnings)
+    if rel > OVERLAP_WARN:
+        warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * OVERLAP_WARN:.0f}%: "
+                        "the grains are too soft for this load (raise youngs_modulus_pa)")
+    return {"grains": final, "frames": d.n_frames, "max_overlap_m": overlap, "max_overlap_rel": round(rel, 6),
+            "max_overlap_by_stage_m": watcher.max_overlap_m, "warnings": warnings}
 
 
 def liggghts_version(directory: Path) -> str | None:

@@ -71,6 +71,11 @@ class Material:
     floor_friction_deg: float | None = spec(angle, None, doc="grain-floor contact friction angle; default friction_deg")
     rolling_friction: float = spec(_rule(lambda v: 0 <= v < 1, "must lie within [0, 1)"), 0.0,
                                    doc="rolling friction coefficient (epsd2 model) between grains; 0 switches it off")
+    bulk_friction_deg: float | None = spec(_rule(lambda v: 0 < v < 89, "must be an angle in degrees within (0, 89)"), None,
+                                           doc="macroscopic friction angle phi of the packing (measured by calibration); "
+                                               "only for the Coulomb prediction next to the run")
+    bulk_wall_friction_deg: float | None = spec(angle, None,
+                                                doc="macroscopic wall friction angle phi_w for the prediction; default wall_friction_deg")
 
 
 @dataclass(frozen=True)

@@ -17,13 +17,13 @@ A = 1.0e-5                   # m^2 per cycle, amplitude of the roll's stream fun
 BIN = 0.005                  # m
 
 
-def trajectories(n_grains, n_cycles, velocity, sigma, seed=0):
-    """Stroboscopic positions (cycles + 1, grains, 3): x, z += velocity(x, z) + N(0, sigma^2)
-    per cycle; ``sigma`` is a float or one value per grain."""
+def trajectories(n_grains, n_cycles, velocity, sigma, extent=(L, H), seed=0):
+    """Stroboscopic positions (cycles + 1, grains, 3), starting uniform over ``extent`` (m):
+    x, z += velocity(x, z) + N(0, sigma^2) per cycle; ``sigma`` is a float or one per grain."""
     rng = np.random.default_rng(seed)
     sigma = np.broadcast_to(sigma, (n_grains,))[:, None]
     pos = np.empty((n_cycles + 1, n_grains, 3))
-    pos[0] = rng.uniform([0, 0, 0], [L, 0.005, H], size=(n_grains, 3))
+    pos[0] = rng.uniform([0, 0, 0], [extent[0], 0.005, extent[1]], size=(n_grains, 3))
     for n in range(n_cycles):
         u, w = velocity(pos[n, :, 0], pos[n, :, 2])
         noise = sigma * rng.normal(size=(n_grains, 2))
@@ -43,9 +43,16 @@ def shear(rate):
     return lambda x, z: (rate * z, np.zeros_like(z))
 
 
-def analyse(strobe, max_lag=20):
+def analyse(strobe, max_lag=20, period=None):
+    """Per-grain MSD of the fluctuations. With ``period`` (m, along x and z) the start positions
+    are binned modulo it, so the flow is sampled evenly with no walls to reach."""
     start, step = cycle_displacements(strobe, frames_per_cycle=1)
     edges = grid_edges(strobe, BIN)
+    if period is not None:
+        start = start.copy()
+        start[..., 0] %= period[0]
+        start[..., 2] %= period[1]
+        edges = np.arange(0, period[0] + BIN / 2, BIN), np.arange(0, period[1] + BIN / 2, BIN)
     return msd_per_grain(accumulated_paths(fluctuations(start, step, *edges)), max_lag)
 
 
@@ -60,16 +67,32 @@ def test_msd_fft_equals_the_direct_average_over_time_origins():
 
 def test_diffusion_of_gaussian_steps_about_a_roll_within_five_percent():
     sigma = 3e-4
-    grain_msd = analyse(trajectories(3000, 200, roll, sigma))
+    # the roll repeats every 2 L and 2 H: four counter-rotating cells, sampled evenly
+    period = (2 * L, 2 * H)
+    strobe = trajectories(4000, 400, roll, sigma, extent=period)
+    grain_msd = analyse(strobe, max_lag=10, period=period)
     d = diffusion_coefficients(grain_msd).loc["all"]
     expected = sigma**2 / 2                              # MSD = 2 D lag per component
     for name in ("D_xx", "D_zz"):
         assert d[name] == pytest.approx(expected, rel=0.05)
-        assert abs(d[name] - expected) < 4 * d[name + "_err"]
-        assert 0 < d[name + "_err"] < 0.03 * expected
+        assert 0 < d[name + "_err"] < 0.01 * expected
     msd = ensemble_msd(grain_msd)
     assert msd.index.name == "lag_cycles" and msd.index[0] == 1
     np.testing.assert_allclose(msd["msd_xx"] / msd.index, 2 * expected, rtol=0.05)
+
+
+def test_bootstrap_error_matches_the_spread_of_independent_runs():
+    sigma = 3e-4
+    runs = []
+    for seed in range(20):
+        steps = np.random.default_rng(seed).normal(0, sigma, size=(100, 300, 2))
+        runs.append(diffusion_coefficients(msd_per_grain(accumulated_paths(steps), 10),
+                                           seed=seed).loc["all"])
+    d = np.array([[r["D_xx"], r["D_zz"]] for r in runs])
+    err = np.array([[r["D_xx_err"], r["D_zz_err"]] for r in runs])
+    pulls = (d - sigma**2 / 2) / err                 # 40 values, each ~ N(0, 1) if err is right
+    assert 0.65 < pulls.std() < 1.4
+    assert abs(pulls.mean()) < 0.6
 
 
 def test_pure_shear_gives_no_diffusion_once_the_mean_flow_is_subtracted():
@@ -78,24 +101,27 @@ def test_pure_shear_gives_no_diffusion_once_the_mean_flow_is_subtracted():
     assert abs(d["D_xx"]) < 1e-20 and abs(d["D_zz"]) < 1e-20
 
     # without the subtraction, the same motion is ballistic: MSD ~ lag^2
-    raw = ensemble_msd(msd_per_grain(strobe[:, :, [0, 2]], max_lag=20))
+    raw_msd = msd_per_grain(strobe[:, :, [0, 2]], max_lag=20)
+    raw = ensemble_msd(raw_msd)
     exponent = np.polyfit(np.log(raw.index), np.log(raw["msd_xx"]), 1)[0]
     assert exponent == pytest.approx(2.0, abs=0.01)
-    assert diffusion_coefficients(msd_per_grain(strobe[:, :, [0, 2]], 20))["D_xx"].iloc[0] > 1e-6
+    assert diffusion_coefficients(raw_msd).loc["all", "D_xx"] > 1e-6
 
 
 def test_diffusion_per_region_separates_two_noise_levels():
     sigma_low, sigma_high = 2e-4, 4e-4
     rng = np.random.default_rng(2)
     upper = rng.uniform(size=4000) < 0.5
-    strobe = trajectories(4000, 150, shear(0.01), np.where(upper, sigma_high, sigma_low), seed=3)
-    table = diffusion_coefficients(analyse(strobe), labels=upper)
+    strobe = trajectories(4000, 150, shear(0.01), np.where(upper, sigma_high, sigma_low),
+                          seed=3)
+    grain_msd = analyse(strobe)
+    table = diffusion_coefficients(grain_msd, labels=upper)
     assert list(table.index) == [False, True]
     assert table.loc[False, "n_grains"] + table.loc[True, "n_grains"] == 4000
     for region, sigma in ((False, sigma_low), (True, sigma_high)):
         for name in ("D_xx", "D_zz"):
             assert table.loc[region, name] == pytest.approx(sigma**2 / 2, rel=0.05)
-    per_region = ensemble_msd(analyse(strobe), labels=upper)
+    per_region = ensemble_msd(grain_msd, labels=upper)
     assert per_region.index.names == ["region", "lag_cycles"]
 
 
