@@ -36,3 +36,7 @@ class LiggghtsFailed(EmbankmentError):
 
 class RunInterrupted(EmbankmentError):
     """The run was stopped by the user (Ctrl-C or a signal); the run folder is marked so."""
+
+
+class PostProcessError(EmbankmentError):
+    """The LIGGGHTS run is done, but ingest or analysis after it failed (the run folder is kept)."""

@@ -20,6 +20,7 @@ class LogWatcher:
         self.markers: dict[str, dict[str, int]] = {}
         self.min_atoms: dict[str, int] = {}
         self.max_overlap_m: dict[str, float] = {}
+        self.max_kinetic_j: dict[str, float] = {}
         self.warnings: list[str] = []
         self.loop_seconds = 0.0
         self.particle_steps = 0
@@ -58,9 +59,10 @@ class LogWatcher:
             step, atoms = int(parts[0]), int(parts[1])
             self.min_atoms[self.stage] = min(atoms, self.min_atoms.get(self.stage, atoms))
             try:
-                overlap = float(parts[6])
+                overlap, ke = float(parts[6]), float(parts[2])
             except ValueError:
-                overlap = float("nan")
+                overlap = ke = float("nan")
+            self.max_kinetic_j[self.stage] = max(ke, self.max_kinetic_j.get(self.stage, ke))
             self.max_overlap_m[self.stage] = max(overlap, self.max_overlap_m.get(self.stage, overlap))
             self.bar.n = self._done_before + step
             if self.stage == "cycles" and self.steps_per_cycle:

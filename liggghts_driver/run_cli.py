@@ -22,11 +22,7 @@ def configure(p) -> None:
 
 def main(args) -> int:
     try:
-        scene = load_scene(args.scene)
-        if args.np is not None:
-            if args.np < 1:
-                raise SceneError([("--np", args.np, "must be an integer >= 1")])
-            scene = scene.replace(numerics=scene.numerics.__class__(**{**scene.numerics.__dict__, "np": args.np}))
+        scene = load_scene(args.scene, {"numerics.np": args.np} if args.np is not None else None)
         out = args.out or DEFAULT_RUNS / scene.name
         manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run)
     except SceneError as e:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from . import deck
 from .derived import Derived, derive
-from .errors import LiggghtsFailed, LiggghtsNotFound, RunInterrupted, EmbankmentError
+from .errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunInterrupted
 from .progress import LogWatcher
 
 MANIFEST = "manifest.json"
@@ -232,7 +232,8 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packin
         warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * OVERLAP_WARN:.0f}%: "
                         "the grains are too soft for this load (raise youngs_modulus_pa)")
     return {"grains": final, "frames": d.n_frames, "max_overlap_m": overlap, "max_overlap_rel": round(rel, 6),
-            "max_overlap_by_stage_m": watcher.max_overlap_m, "warnings": warnings}
+            "max_overlap_by_stage_m": watcher.max_overlap_m, "max_kinetic_energy_by_stage_j": watcher.max_kinetic_j,
+            "warnings": warnings}
 
 
 def liggghts_version(directory: Path) -> str | None:
@@ -273,7 +274,8 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
             raise EmbankmentError(f"{directory} holds a finished run of a different scene: "
                                   "use --force to replace it, or another --out")
         if old.get("status") == "done":
-            return old
+            # a finished run whose post-processing is missing or failed gets only that redone
+            return old if after is None or "metrics" in old else _post_process(directory, old, after)
         pid = old.get("driver_pid")
         if old.get("status") == "running" and pid and _alive(pid) and old.get("host") == socket.gethostname():
             raise EmbankmentError(f"{directory} is being run by process {pid}")
@@ -317,9 +319,21 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
     manifest.update(results, particle_steps=watcher.particle_steps,
                     particle_steps_per_s=round(watcher.particle_steps / wall, 1),
                     liggghts_loop_s=round(watcher.loop_seconds, 3))
-    if after is not None:
-        manifest.update(after(directory, manifest) or {})
     finish("done")
+    return _post_process(directory, manifest, after)
+
+
+def _post_process(directory: Path, manifest: dict, after) -> dict:
+    if after is None:
+        return manifest
+    manifest.pop("post_error", None)
+    try:
+        manifest.update(after(directory, manifest) or {})
+    except Exception as e:
+        manifest["post_error"] = f"{type(e).__name__}: {e}"
+        write_json_atomic(directory / MANIFEST, manifest)
+        raise PostProcessError(f"the run in {directory} is done, but its post-processing failed: {e}") from e
+    write_json_atomic(directory / MANIFEST, manifest)
     return manifest
 
 

@@ -294,8 +294,8 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
         raise SceneError(problems, source)
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Read and validate a TOML scene file."""
+def load_scene(path: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
+    """Read and validate a TOML scene file, with optional dotted-key overrides ("numerics.np": 2)."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -305,7 +305,7 @@ def load_scene(path: str | Path) -> Scene:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError([("file", str(path), f"is not valid TOML: {e}")], str(path)) from e
-    return scene_from_dict(data, source=str(path))
+    return scene_from_dict(apply_overrides(data, overrides or {}), source=str(path))
 
 
 def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:

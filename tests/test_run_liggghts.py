@@ -17,18 +17,7 @@ from liggghts_driver.derived import derive
 from liggghts_driver.errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound
 from liggghts_driver.runner import Profile, execute, read_manifest, run_scene, write_input
 from liggghts_driver.scene import Numerics, apply_overrides, scene_from_dict
-try:
-    from analysis.dumps import read_frames
-except Exception:  # TEMP
-    from types import SimpleNamespace
-
-    def read_frames(path):
-        text = open(path).read().split("ITEM: TIMESTEP\n")[1:]
-        for block in text:
-            lines = block.splitlines()
-            cols = lines[7].split()[2:]
-            arr = np.array([l.split() for l in lines[8:]], float)
-            yield SimpleNamespace(step=int(lines[0]), columns={c: arr[:, i] for i, c in enumerate(cols)})
+from analysis.dumps import iter_frames as read_frames
 
 pytestmark = pytest.mark.liggghts
 
