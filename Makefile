@@ -4,15 +4,16 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-DEB_PACKAGES := liggghts liggghts-doc openmpi-bin
+# LIGGGHTS and Open MPI; EGL and Mesa for off-screen pictures through pyvista
+DEB_PACKAGES := liggghts liggghts-doc openmpi-bin libegl1 libegl-mesa0 libgl1-mesa-dri
 
 .PHONY: setup system demo test bench clean-runs
 
 setup: system $(STAMP)
 
-# Debian's LIGGGHTS and Open MPI, installed only when missing.
+# Debian's packages, installed only when one is missing.
 system:
-	@if ! command -v liggghts >/dev/null || ! command -v mpirun >/dev/null; then \
+	@if ! dpkg -s $(DEB_PACKAGES) >/dev/null 2>&1; then \
 	  $(SUDO) apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends $(DEB_PACKAGES); \
 	fi
@@ -23,8 +24,11 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/pip install -q -e '.[test]'
 	touch $@
 
+# the default scene end to end: deck, LIGGGHTS, HDF5, analysis and figures, the theory, a picture
 demo: setup
-	$(VENV)/bin/embankment run runs/demo.toml --force
+	$(VENV)/bin/embankment run runs/demo.toml
+	$(VENV)/bin/embankment view runs/demo --png runs/demo/figures/packing.png
+	@echo "demo: runs/demo (manifest.json, demo.h5, figures/)"
 
 test: setup
 	$(VENV)/bin/pytest -q -ra

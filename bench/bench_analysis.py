@@ -5,6 +5,9 @@
 Builds a synthetic run (a steady roll with Gaussian steps, a wedge sliding on each push),
 then times convection field, stream function, half-cycle fields, diffusion, surface series,
 failure angles and wall force, and prints the median over the repetitions, stage by stage.
+Then the same run through its HDF5 file: written once (not timed), then read, analysed whole
+(`analysis.summary.compute`: everything above plus regions, tracks and bulk density) and
+written back under /analysis.
 """
 
 import os
@@ -13,7 +16,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -34,6 +40,10 @@ from analysis.diffusion import (  # noqa: E402
     fluctuations,
     msd_per_grain,
 )
+from analysis.dumps import Frame  # noqa: E402
+from analysis.h5md import H5MDWriter  # noqa: E402
+from analysis.loaders import load  # noqa: E402
+from analysis.summary import compute, write_analysis  # noqa: E402
 from analysis.surface import failure_angles, surface_profiles, surface_slope  # noqa: E402
 from analysis.wallforce import force_per_cycle  # noqa: E402
 
@@ -125,6 +135,61 @@ def analysis_stages(positions, radius, wall_x, force):
             "wall force per cycle": wall_force}
 
 
+def write_h5(path, positions, radius, force, steps_per_half_cycle=50):
+    """The synthetic run as an H5MD file, as ingest writes one."""
+    n = positions.shape[1]
+    box = np.array([[-0.01, LENGTH + 0.01], [-0.01, 0.01], [-0.01, 2 * HEIGHT]])
+    ids, types = np.arange(1, n + 1), np.ones(n, np.int64)
+    with H5MDWriter(path, timestep_s=1e-4) as out:
+        for k, frame in enumerate(positions):
+            out.add_frame(Frame(k * steps_per_half_cycle, box.copy(), {
+                "id": ids, "type": types, "x": frame[:, 0], "y": frame[:, 1], "z": frame[:, 2],
+                "radius": radius}))
+        step = (force["cycle"] * 2 + force["phase"] / np.pi) * steps_per_half_cycle
+        step = np.round(step).astype(np.int64)
+        out.set_observable("wall_force", step, force[["P_N"]].to_numpy(), unit="N",
+                           columns=json.dumps(["P_N"]))
+        out.set_observable("wall_position", step, force["wall_x_m"].to_numpy(), unit="m",
+                           columns=json.dumps(["wall_x_m"]))
+        out.set_parameters(frames_per_cycle=FRAMES_PER_CYCLE,
+                           steps_per_half_cycle=steps_per_half_cycle)
+
+
+def summary_stages(path):
+    """The whole analysis through the HDF5 file, as named stages run in order."""
+    state = {}
+
+    def read():
+        state["run"] = load(path)
+
+    def analyse():
+        state["result"] = compute(state["run"])
+
+    def store():
+        write_analysis(path, state["result"])
+
+    return {"read the HDF5 file": read, "summary.compute": analyse, "write /analysis": store}
+
+
+def time_stages(make_stages, repeat):
+    times = []
+    for _ in range(repeat):
+        row = {}
+        for name, stage in make_stages().items():
+            t0 = time.perf_counter()
+            stage()
+            row[name] = time.perf_counter() - t0
+        times.append(row)
+    return pd.DataFrame(times)
+
+
+def report(title, times):
+    print(title)
+    for name, seconds in times.median().items():
+        print(f"  {name:<34s} {seconds:7.3f} s")
+    print(f"  {'total':<34s} {times.sum(axis=1).median():7.3f} s")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grains", type=int, default=6000)
@@ -133,19 +198,16 @@ def main():
     args = parser.parse_args()
 
     run = synthetic_run(args.grains, args.frames)
-    times = []
-    for _ in range(args.repeat):
-        row = {}
-        for name, stage in analysis_stages(*run).items():
-            t0 = time.perf_counter()
-            stage()
-            row[name] = time.perf_counter() - t0
-        times.append(row)
-    table = pd.DataFrame(times).median()
-    print(f"{args.grains} grains x {args.frames} frames, median of {args.repeat} runs, one core")
-    for name, seconds in table.items():
-        print(f"  {name:<34s} {seconds:7.3f} s")
-    print(f"  {'total':<34s} {pd.DataFrame(times).sum(axis=1).median():7.3f} s")
+    times = time_stages(lambda: analysis_stages(*run), args.repeat)
+    report(f"{args.grains} grains x {args.frames} frames, median of {args.repeat} runs, one core",
+           times)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.h5"
+        positions, radius, _, force = run
+        write_h5(path, positions, radius, force)
+        times = time_stages(lambda: summary_stages(path), args.repeat)
+    report("through the HDF5 file (analysis.summary, no figures)", times)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,9 @@ COMMANDS = {
     "deck": "liggghts_driver.deck_cli",
     "theory": "analysis.theory_cli",
     "ingest": "analysis.ingest_cli",
+    "view": "analysis.view_cli",
+    "analyze": "analysis.analyze_cli",
+    "calibrate": "liggghts_driver.calibrate_cli",
 }
 
 
