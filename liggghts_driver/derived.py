@@ -94,11 +94,16 @@ def derive(scene) -> Derived:
     settle_steps = math.ceil(num.settle_s / dt)
 
     s = d_max * LATTICE_SLACK
-    fill_h = FILL_FACTOR * g.height_m + 2 * s
+    top_surface = g.height_m + max(0.0, g.length_m * math.tan(math.radians(g.initial_slope_deg)))
+    fill_h = FILL_FACTOR * top_surface + 2 * s
     nx = int((g.length_m - s) // s)
     nz = int(fill_h // s)
     mean_area = math.pi / 4 * D**2 * (1 + gr.polydispersity**2 / 3)
-    n_est = int(RANDOM_AREA_FRACTION * g.length_m * g.height_m / mean_area)
+    # pile area under h0 + x tan(beta), cut at the floor
+    t = math.tan(math.radians(g.initial_slope_deg))
+    x_end = g.length_m if t >= 0 else min(g.length_m, g.height_m / -t)
+    area = g.height_m * x_end + 0.5 * t * x_end**2
+    n_est = int(RANDOM_AREA_FRACTION * area / mean_area)
 
     if scene.model.kind == "plates":
         plate_y = scene.model.plate_gap * max(d_max, L if gr.length_m is not None else d_max) / 2
@@ -106,7 +111,7 @@ def derive(scene) -> Derived:
     else:
         plate_y = None
         box_y = (-d_max, d_max)
-    top = 2 * g.height_m + 0.6 * g.length_m + b.amplitude_m + 4 * d_max
+    top = 2 * top_surface + 0.6 * g.length_m + b.amplitude_m + 4 * d_max
     box_x = (-2 * d_max, g.length_m + d_max)
     box_z = (-d_max, top)
 

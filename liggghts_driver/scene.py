@@ -48,6 +48,9 @@ def spec(rule=None, default=dataclasses.MISSING, doc: str = ""):
 class Geometry:
     length_m: float = spec(positive, doc="length of the pile from the wall's rest position to the far wall")
     height_m: float = spec(positive, doc="pile height at the wall, h0")
+    initial_slope_deg: float = spec(_rule(lambda v: -30 <= v <= 45, "must lie within [-30, 45] degrees"), 0.0,
+                                    doc="slope beta of the initial free surface, rising away from the wall "
+                                        "(e.g. the theory's beta_cyclic, to skip transient cycles)")
 
 
 @dataclass(frozen=True)
@@ -285,6 +288,9 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
                          "(beyond it the wall shakes the pile instead of bulldozing it)"))
     if scene.numerics.np > 1 and scene.numerics.np > d.n_grains_estimate // 50:
         problems.append(("[numerics] np", scene.numerics.np, "must leave at least 50 grains per process"))
+    if scene.lid is not None and g.initial_slope_deg != 0:
+        problems.append(("[geometry] initial_slope_deg", g.initial_slope_deg,
+                         "must be 0 with a lid: the lid is laid flat on the pile"))
     if scene.lid is not None:
         lid_x = g.length_m - b.amplitude_m - 2 * d_max
         if lid_x < 4 * d_max:
@@ -348,7 +354,7 @@ def scene_reference() -> str:
             "- the timestep (given or derived) at most 0.3 of the Rayleigh time of the smallest grain;",
             "  it is then shortened so that a half period is a whole number of steps (the extremes fall on steps);",
             "- the peak wall acceleration x0/2 (2 pi / T)^2 below g;",
-            "- a lid needs a pile longer than the stroke by at least 6 grain diameters.", ""]
+            "- a lid needs a pile longer than the stroke by at least 6 grain diameters, and a flat initial surface.", ""]
     return "\n".join(out)
 
 

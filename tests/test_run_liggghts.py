@@ -241,3 +241,17 @@ def test_a_settled_packing_is_reused_by_a_run_with_another_stroke(tiny_dict, tmp
     assert second["particle_steps"] < first["particle_steps"]
     f0 = next(iter(read_frames(tmp_path / "b" / "strobe.dump")))
     np.testing.assert_array_equal(np.sort(f0.columns["id"]), np.sort(next(iter(read_frames(tmp_path / "a" / "strobe.dump"))).columns["id"]))
+
+
+def test_the_pile_can_start_at_a_given_slope(tiny_dict, tmp_path):
+    from analysis.surface import surface_profiles, surface_slope
+
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"geometry.initial_slope_deg": 20.0}))
+    run_scene(scene, tmp_path / "run", progress=False)
+    f0 = next(iter(read_frames(tmp_path / "run" / "strobe.dump")))
+    D = scene.grains.diameter_m
+    edges = np.arange(0, scene.geometry.length_m + D, D)
+    h = surface_profiles(f0.vectors("x", "y", "z"), f0.columns["radius"], edges)
+    fit = surface_slope(0.5 * (edges[1:] + edges[:-1]), h[None], np.zeros(1), (2 * D, 0.8 * scene.geometry.length_m))
+    assert abs(fit["beta_deg"].iloc[0] - 20.0) < 4.0  # a grain-scale surface, settled after trimming
+    assert abs(fit["h0_m"].iloc[0] - scene.geometry.height_m) < 2 * D

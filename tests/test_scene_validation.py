@@ -55,6 +55,8 @@ INVALID = [
     ({"lid": {"mass_kg": 0.1}, "geometry.length_m": 0.06, "geometry.height_m": 0.05, "bulldozer.amplitude_m": 0.03},
      "[lid] mass_kg", "the lid needs a pile longer"),
     ({"geometry.length_m": float("nan")}, "[geometry] length_m", "finite"),
+    ({"geometry.initial_slope_deg": 60.0}, "[geometry] initial_slope_deg", "[-30, 45]"),
+    ({"geometry.initial_slope_deg": 10.0, "lid": {"mass_kg": 0.02}}, "[geometry] initial_slope_deg", "with a lid"),
 ]
 
 
