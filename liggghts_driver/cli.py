@@ -11,6 +11,7 @@ COMMANDS = {
     "run": "liggghts_driver.run_cli",
     "deck": "liggghts_driver.deck_cli",
     "theory": "analysis.theory_cli",
+    "study": "liggghts_driver.study_cli",
     "ingest": "analysis.ingest_cli",
     "view": "analysis.view_cli",
     "analyze": "analysis.analyze_cli",

@@ -1,0 +1,424 @@
+"""Studies: expansion and validation of study files, real runs on a LocalCluster and on SLURM,
+failures, the packing cache, interrupts and lost workers, and the summary table."""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import h5py
+import pandas as pd
+import pytest
+
+from liggghts_driver.runner import read_manifest, scene_hash
+from liggghts_driver.scene import Numerics
+from liggghts_driver.study import ClusterSpec, StudyError, load_study, run_study, summary_table, write_summary
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def fake_after(directory, manifest):
+    """Post-processing stand-in: metrics from the manifest, so the summary has metrics columns."""
+    return {"metrics": {"grains_seen": manifest["grains"], "stroke_mm": manifest["scene"]["bulldozer"]["amplitude_m"] * 1e3}}
+
+
+def toml_value(v) -> str:
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + "}"
+    return json.dumps(v)
+
+
+def write_scene(path: Path, data: dict) -> Path:
+    lines = [f'name = "{data["name"]}"']
+    for table, values in data.items():
+        if isinstance(values, dict):
+            lines.append(f"[{table}]")
+            lines += [f"{k} = {toml_value(v)}" for k, v in values.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def write_study(path: Path, grid: dict | None = None, runs: list | None = None, cluster: dict | None = None,
+                base: str = "tiny.toml") -> Path:
+    lines = [f'base = "{base}"']
+    if grid:
+        lines.append("[grid]")
+        lines += [f'"{k}" = {toml_value(v)}' for k, v in grid.items()]
+    for r in runs or []:
+        lines.append("[[runs]]")
+        lines += [f'"{k}" = {toml_value(v)}' for k, v in r.items()]
+    if cluster:
+        lines.append("[cluster]")
+        lines += [f"{k} = {toml_value(v)}" for k, v in cluster.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture
+def study_dir(tmp_path, tiny_dict):
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    return tmp_path
+
+
+# ------------------------------------------------------------------------------- study files
+
+def test_grid_and_runs_expand_to_their_product_with_stable_readable_ids(study_dir):
+    path = write_study(study_dir / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.004]},
+                       runs=[{"material.wall_friction_deg": 0.0}, {"material.wall_friction_deg": 20.0, "model.seed": 7}])
+    study = load_study(path)
+    assert study.name == "s" and len(study.runs) == 4
+    assert [r.overrides for r in study.runs][1] == {"material.wall_friction_deg": 0.0, "bulldozer.amplitude_m": 0.004}
+    first = study.runs[0]
+    assert first.id.startswith("wall_friction_deg=0_amplitude_m=0.003-")
+    assert first.id.endswith(scene_hash(first.scene)[:10])
+    assert first.scene.bulldozer.amplitude_m == 0.003 and first.scene.material.wall_friction_deg == 0.0
+    assert [r.id for r in load_study(path).runs] == [r.id for r in study.runs]  # stable across loads
+    assert len({r.id for r in study.runs}) == 4
+
+
+def test_runs_that_resolve_to_the_same_scene_run_once(study_dir, tiny_dict):
+    same = tiny_dict["bulldozer"]["amplitude_m"]
+    study = load_study(write_study(study_dir / "s.toml", runs=[{}, {"bulldozer.amplitude_m": same}]))
+    assert len(study.runs) == 1 and study.runs[0].id.startswith("base-")
+    assert len(study.duplicates) == 1
+
+
+def test_a_bad_combination_is_reported_with_its_id_overrides_and_rule_before_anything_runs(study_dir):
+    path = write_study(study_dir / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.045]})
+    with pytest.raises(StudyError) as err:
+        load_study(path)
+    (run_id, overrides, key, value, rule), = err.value.problems
+    assert overrides == {"bulldozer.amplitude_m": 0.045} and run_id.startswith("amplitude_m=0.045-")
+    assert key == "[bulldozer] amplitude_m" and "at most the pile height" in rule
+    assert run_id in str(err.value) and "nothing was run" in str(err.value)
+    cli = subprocess.run([sys.executable, "-m", "liggghts_driver.cli", "study", "run", str(path),
+                          "--runs", str(study_dir / "runs")], capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 2 and run_id in cli.stderr and "at most the pile height" in cli.stderr
+    assert not (study_dir / "runs").exists()
+
+
+@pytest.mark.parametrize("text, key", [
+    ('base = "tiny.toml"\n[grid]\n"bulldozer.amplitude_m" = 0.003\n', "grid.bulldozer.amplitude_m"),
+    ('base = "tiny.toml"\n[grid]\n"model.seed" = [3]\n[[runs]]\n"model.seed" = 5\n', "runs[0].model.seed"),
+    ('base = "nowhere.toml"\n', "base"),
+    ('base = "tiny.toml"\n[cluster]\nkind = "kubernetes"\n', "cluster.kind"),
+    ('base = "tiny.toml"\n[cluster]\nwalltime = "2 hours"\n', "cluster.walltime"),
+    ('base = "tiny.toml"\ngrids = {}\n', "grids"),
+    ('base = "tiny.toml"\n[grid]\n"bulldozer.amplitud_m" = [0.003]\n', "[bulldozer] amplitud_m"),
+], ids=["grid-not-a-list", "key-in-grid-and-runs", "missing-base", "cluster-kind", "walltime", "unknown-table",
+        "unknown-scene-key"])
+def test_study_file_mistakes_are_named(study_dir, text, key):
+    (study_dir / "s.toml").write_text(text)
+    with pytest.raises(StudyError) as err:
+        load_study(study_dir / "s.toml")
+    assert key in [p[2] for p in err.value.problems]
+
+
+def test_cluster_np_sets_every_run_and_the_example_studies_load(study_dir):
+    study = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [3, 5]},
+                                   cluster={"np": 2, "workers": 3, "memory": "1GB"}))
+    assert {r.scene.numerics.np for r in study.runs} == {2} and study.cluster.workers == 3
+    for path in sorted((ROOT / "runs" / "studies").glob("*.toml")):
+        assert load_study(path).runs
+
+
+def test_summary_has_a_row_per_run_with_overrides_status_and_metrics_columns(study_dir):
+    study = load_study(write_study(study_dir / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.004, 0.005]}))
+    root = study_dir / "runs"
+    done, failed, _ = study.runs
+    for run, m in ((done, {"status": "done", "wall_s": 1.5, "particle_steps_per_s": 2e6, "grains": 150,
+                           "packing_source": "/x/settled.data", "metrics": {"beta_deg": 12.5, "P": {"max_N": 0.3}}}),
+                   (failed, {"status": "failed", "reason": "ERROR: Lost atoms"})):
+        (root / "s" / run.id).mkdir(parents=True)
+        (root / "s" / run.id / "manifest.json").write_text(json.dumps(m))
+    df = write_summary(study, root)
+    assert list(df["status"]) == ["done", "failed", "pending"]
+    assert list(df["bulldozer.amplitude_m"]) == [0.003, 0.004, 0.005]
+    assert df.loc[0, "metrics.beta_deg"] == 12.5 and df.loc[0, "metrics.P.max_N"] == 0.3
+    assert bool(df.loc[0, "packing_reused"]) and not bool(df.loc[1, "packing_reused"])
+    assert df.loc[1, "reason"] == "ERROR: Lost atoms" and pd.isna(df.loc[2, "wall_s"])
+    csv = pd.read_csv(root / "s" / "study.csv")
+    parquet = pd.read_parquet(root / "s" / "study.parquet")
+    assert list(csv.columns) == list(parquet.columns) == list(df.columns)
+    assert parquet.loc[0, "particle_steps_per_s"] == 2e6
+    with h5py.File(root / "s" / "study.h5") as f:
+        assert f.attrs["study"] == "s"
+        assert [x.decode() for x in f["runs/status"][:]] == ["done", "failed", "pending"]
+        assert f["runs/metrics.beta_deg"][0] == 12.5
+        assert list(f["runs"].attrs["columns"]) == list(df.columns)
+
+
+# ----------------------------------------------------------------------------- real studies
+
+@pytest.mark.liggghts
+def test_a_local_study_runs_every_scene_reuses_the_packing_and_a_second_run_does_nothing(study_dir):
+    study = load_study(write_study(study_dir / "sweep.toml",
+                                   grid={"bulldozer.amplitude_m": [0.002, 0.003, 0.004, 0.005]},
+                                   cluster={"workers": 2}))
+    root = study_dir / "runs"
+    result = run_study(study, root, after=fake_after, progress=False)
+    table = result.table
+    assert len(result.ran) == 4 and not result.failed
+    assert list(table["status"]) == ["done"] * 4
+    assert table["wall_s"].gt(0).all() and table["particle_steps_per_s"].gt(1e5).all()
+    assert list(table["metrics.stroke_mm"]) == pytest.approx([2, 3, 4, 5])
+    leader, *followers = [study_dir / "runs" / "sweep" / r.id for r in study.runs]
+    assert read_manifest(leader)["packing_source"] is None
+    assert "stage=settle2" in (leader / "screen.txt").read_text()
+    for f in followers:
+        m = read_manifest(f)
+        assert m["packing_source"] == str((leader / "settled.data").resolve())
+        assert "stage=settle2" not in (f / "screen.txt").read_text()
+        assert m["grains"] == read_manifest(leader)["grains"]
+    assert list(table["packing_reused"]) == [False, True, True, True]
+    assert pd.read_csv(root / "sweep" / "study.csv")["status"].eq("done").all()
+
+    started = {r.id: read_manifest(root / "sweep" / r.id)["started"] for r in study.runs}
+    t0 = time.perf_counter()
+    again = run_study(study, root, after=fake_after, progress=False)
+    assert again.ran == () and set(again.skipped) == set(started)
+    assert time.perf_counter() - t0 < 5  # no cluster started
+    assert {r.id: read_manifest(root / "sweep" / r.id)["started"] for r in study.runs} == started
+
+
+@pytest.mark.liggghts
+def test_a_run_failing_in_liggghts_is_recorded_and_the_others_finish(study_dir):
+    study = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [3, 5, 7]}, cluster={"workers": 2}))
+    bad = study.runs[1]
+    # passes nothing through validation: a timestep far too large makes LIGGGHTS lose its atoms
+    bad = dataclasses.replace(bad, scene=bad.scene.replace(numerics=Numerics(timestep_s=2e-3, settle_s=0.15)))
+    study = dataclasses.replace(study, runs=(study.runs[0], bad, study.runs[2]))
+    result = run_study(study, study_dir / "runs", after=fake_after, progress=False)
+    rows = result.table.set_index("run_id")
+    assert result.failed == (bad.id,)
+    assert rows.loc[bad.id, "status"] == "failed" and "lost" in rows.loc[bad.id, "reason"].lower()
+    assert list(rows.drop(bad.id)["status"]) == ["done", "done"]
+    assert read_manifest(study_dir / "runs" / "s" / bad.id)["status"] == "failed"
+
+
+@pytest.mark.liggghts
+def test_a_killed_worker_takes_its_liggghts_along_and_the_run_is_retried(study_dir):
+    study = load_study(write_study(study_dir / "s.toml", grid={"bulldozer.cycles": [6], "model.seed": [3, 5]},
+                                   cluster={"workers": 2}))
+    root = study_dir / "runs" / "s"
+    seen = {}
+
+    def kill_a_worker_mid_run():
+        for _ in range(600):
+            for pid_file in root.glob("*/liggghts.pid"):
+                run = pid_file.parent
+                try:
+                    worker, liggghts = read_manifest(run)["driver_pid"], int(pid_file.read_text())
+                except (TypeError, KeyError, ValueError, OSError):
+                    continue
+                if "stage=cycles" in (run / "screen.txt").read_text(errors="replace"):
+                    seen.update(run=run, liggghts=liggghts)
+                    os.kill(worker, signal.SIGKILL)
+                    return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_a_worker_mid_run)
+    killer.start()
+    result = run_study(study, study_dir / "runs", after=fake_after, progress=False)
+    killer.join()
+    assert seen, "no run reached its cycles"
+    with pytest.raises(ProcessLookupError):
+        os.kill(seen["liggghts"], 0)
+    assert list(result.table["status"]) == ["done", "done"]
+    assert read_manifest(seen["run"])["previous_attempts"][-1]["status"] == "running"
+
+
+@pytest.mark.liggghts
+def test_ctrl_c_stops_the_study_and_every_liggghts_and_a_rerun_finishes(study_dir):
+    path = write_study(study_dir / "s.toml", grid={"bulldozer.cycles": [40], "model.seed": [3, 5]},
+                       cluster={"workers": 2})
+    root = study_dir / "runs"
+    cmd = [sys.executable, "-m", "liggghts_driver.cli", "study", "run", str(path), "--runs", str(root), "--no-post"]
+    # its own process group, like a terminal's foreground job: Ctrl-C reaches the workers too
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    for _ in range(600):
+        pid_files = list((root / "s").glob("*/liggghts.pid"))
+        if len(pid_files) == 2:
+            break
+        time.sleep(0.05)
+    assert len(pid_files) == 2, proc.stderr.read() if proc.poll() is not None else "runs did not start"
+    pids = [int(p.read_text()) for p in pid_files]
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    time.sleep(0.2)
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    study = load_study(path)
+    assert list(summary_table(study, root)["status"]) == ["interrupted", "interrupted"]
+
+    short = write_study(study_dir / "s.toml", grid={"bulldozer.cycles": [1], "model.seed": [3, 5]},
+                        cluster={"workers": 2})
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "2 ran" in done.stdout and "2 done" in done.stdout
+    status = subprocess.run([sys.executable, "-m", "liggghts_driver.cli", "study", "status", str(short),
+                             "--runs", str(root)], capture_output=True, text=True, timeout=60)
+    assert status.returncode == 0 and status.stdout.count(" done ") == 2 and "2 runs: 2 done" in status.stdout
+
+
+@pytest.mark.liggghts
+def test_a_study_joins_a_running_scheduler(study_dir):
+    from distributed import LocalCluster
+
+    study = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [3, 5]}))
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+        result = run_study(study, study_dir / "runs", scheduler=cluster.scheduler_address, after=None, progress=False)
+        assert len(cluster.workers) == 1  # left running: not ours to close
+    assert list(result.table["status"]) == ["done", "done"]
+
+
+# --------------------------------------------------------------------------------- SLURM
+
+SLURM_PACKAGES = ["slurmctld", "slurmd", "slurm-client", "munge"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_for(predicate, timeout: float, what: str, logs=()):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if predicate():
+            return
+        time.sleep(0.5)
+    text = "\n".join(f"--- {p}\n{p.read_text(errors='replace')[-2000:]}" for p in logs if p.exists())
+    raise RuntimeError(f"{what} within {timeout} s\n{text}")
+
+
+def _install_slurm() -> None:
+    if all(shutil.which(b) for b in ("slurmctld", "slurmd", "sbatch", "munged")):
+        return
+    if os.geteuid() != 0:
+        pytest.skip("SLURM is not installed and installing it (apt-get install -y "
+                    f"{' '.join(SLURM_PACKAGES)}) needs root")
+    if shutil.which("apt-get") is None:
+        pytest.skip("SLURM is not installed and this is no Debian system (no apt-get)")
+    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    install = ["apt-get", "install", "-y", "-qq", "--no-install-recommends", *SLURM_PACKAGES]
+    if subprocess.run(install, env=env, capture_output=True).returncode == 0:
+        return
+    subprocess.run(["apt-get", "update", "-qq"], env=env, capture_output=True)
+    done = subprocess.run(install, env=env, capture_output=True, text=True)
+    if done.returncode != 0:  # e.g. no network: nothing to install from
+        pytest.skip(f"SLURM is not installed and `{' '.join(install)}` failed: {done.stderr.strip()[-300:]}")
+
+
+@pytest.fixture(scope="module")
+def slurm(tmp_path_factory):
+    """munge, slurmctld and slurmd as a one-node cluster on localhost, in a temporary folder."""
+    _install_slurm()
+    d = tmp_path_factory.mktemp("slurm")
+    for sub in ("state", "spool", "munge"):
+        (d / sub).mkdir()
+    key = d / "munge" / "munge.key"
+    key.write_bytes(os.urandom(1024))
+    key.chmod(0o400)
+    sock = d / "munge" / "munge.socket"
+    subprocess.run(["munged", "--force", f"--key-file={key}", f"--socket={sock}", f"--pid-file={d / 'munge' / 'pid'}",
+                    f"--log-file={d / 'munge' / 'log'}", f"--seed-file={d / 'munge' / 'seed'}"], check=True)
+    mem_mb = int(open("/proc/meminfo").read().split()[1]) // 1024 // 2
+    cpus = os.cpu_count() or 2
+    conf = d / "slurm.conf"
+    conf.write_text(f"""\
+ClusterName=embankment
+SlurmctldHost=localhost(127.0.0.1)
+SlurmctldPort={_free_port()}
+SlurmdPort={_free_port()}
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket={sock}
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+MpiDefault=none
+AccountingStorageType=accounting_storage/none
+JobAcctGatherType=jobacct_gather/none
+JobCompType=jobcomp/none
+SchedulerType=sched/backfill
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core_Memory
+ReturnToService=2
+StateSaveLocation={d / 'state'}
+SlurmdSpoolDir={d / 'spool'}
+SlurmctldPidFile={d / 'slurmctld.pid'}
+SlurmdPidFile={d / 'slurmd.pid'}
+SlurmctldLogFile={d / 'slurmctld.log'}
+SlurmdLogFile={d / 'slurmd.log'}
+NodeName=localhost NodeAddr=127.0.0.1 CPUs={cpus} RealMemory={mem_mb} State=UNKNOWN
+PartitionName=debug Nodes=localhost Default=YES MaxTime=INFINITE State=UP
+""")
+    env_before = os.environ.get("SLURM_CONF")
+    os.environ["SLURM_CONF"] = str(conf)
+    daemons = [subprocess.Popen(["slurmctld", "-D", "-f", str(conf)], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)]
+    logs = (d / "slurmctld.log", d / "slurmd.log")
+    try:
+        _wait_for(lambda: subprocess.run(["sinfo"], capture_output=True).returncode == 0, 30,
+                  "slurmctld did not answer", logs)
+        daemons.append(subprocess.Popen(["slurmd", "-D", "-N", "localhost", "-f", str(conf)],
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT))
+        _wait_for(lambda: subprocess.run(["sinfo", "-h", "-o", "%T"], capture_output=True, text=True).stdout.strip()
+                  == "idle", 60, "the node did not become idle", logs)
+        yield d
+    finally:
+        for p in reversed(daemons):
+            p.terminate()
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        munge_pid = d / "munge" / "pid"
+        if munge_pid.exists():
+            with contextlib.suppress(ProcessLookupError, ValueError):
+                os.kill(int(munge_pid.read_text()), signal.SIGTERM)
+        if env_before is None:
+            os.environ.pop("SLURM_CONF", None)
+        else:
+            os.environ["SLURM_CONF"] = env_before
+
+
+@pytest.mark.liggghts
+def test_a_study_runs_through_slurm_batch_jobs(study_dir, slurm, monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).parent))  # the jobs import fake_after from here
+    path = write_study(study_dir / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.005]},
+                       cluster={"kind": "slurm", "workers": 2, "memory": "1GB", "walltime": "00:10:00",
+                                "interface": "lo"})
+    study = load_study(path)
+    assert study.cluster == ClusterSpec(kind="slurm", workers=2, memory="1GB", walltime="00:10:00", interface="lo")
+    result = run_study(study, study_dir / "runs", after=fake_after, progress=False)
+    assert list(result.table["status"]) == ["done", "done"]
+    assert list(result.table["packing_reused"]) == [False, True]
+    logs = [p.read_text(errors="replace") for p in (study_dir / "runs" / "s" / "jobs").glob("*.err")]
+    assert any("Registered to" in text for text in logs), "no worker ran as a SLURM job"
+    _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
+              "the worker jobs were not cancelled with the cluster")
+
+
+@pytest.mark.liggghts
+def test_an_mpi_run_gets_its_slots_in_a_slurm_job(study_dir, slurm):
+    study = load_study(write_study(study_dir / "s.toml", cluster={"kind": "slurm", "np": 2, "memory": "1GB",
+                                                                 "walltime": "00:10:00", "interface": "lo"}))
+    result = run_study(study, study_dir / "runs", after=None, progress=False)
+    assert list(result.table["status"]) == ["done"], result.table["reason"][0]
+    m = read_manifest(study_dir / "runs" / "s" / study.runs[0].id)
+    assert m["np"] == 2 and " -np 2 " in m["command"]
