@@ -4,7 +4,7 @@ setting) and compare every setting with the most faithful one (its first [[runs]
 For each observable the error of a setting is the difference of its ensemble mean from the
 reference's, with the standard error of that difference, both in units of the reference's
 run-to-run standard deviation; the cost is the median wall time per run and the particle-steps
-per second. Writes docs/speed-vs-error.md and docs/figures/speed-vs-error.png.
+per second. Prints the table (Markdown) and writes docs/figures/speed-vs-error.png.
 
     .venv/bin/python bench/speed_vs_error.py [--workers 2]
 """
@@ -64,7 +64,7 @@ def compare(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def figure(table: pd.DataFrame, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(9, 5))
     for _, r in table.iterrows():
         errs = [abs(r[c + ".err"]) for c in OBSERVABLES]
         k = int(np.argmax(errs))
@@ -72,6 +72,7 @@ def figure(table: pd.DataFrame, path: Path) -> None:
         ax.annotate(r["setting"], (r["wall_s"], r["max_abs_err"]), fontsize=7, xytext=(4, 4),
                     textcoords="offset points")
     ax.set_xscale("log")
+    ax.set_xlim(table["wall_s"].min() / 1.5, table["wall_s"].max() * 4)
     ax.set_xlabel("median wall time per run (s)")
     ax.set_ylabel("largest |error| over the observables\n(reference run-to-run SDs)")
     ax.axhline(1, color="grey", lw=0.8, ls="--")
@@ -104,7 +105,6 @@ def main() -> None:
 
     table = compare(summary_table(study))
     figure(table, Path("docs/figures/speed-vs-error.png"))
-    Path("docs/speed-vs-error.table.md").write_text(markdown(table) + "\n")
     print(markdown(table))
 
 
