@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from .calibrate import find_rolling_friction, measure_angles
-from .errors import EmbankmentError, SceneError
+from .errors import EmbankmentError, SceneError, exit_code
 from .scene import load_scene
 
 
@@ -31,12 +31,9 @@ def main(args) -> int:
             result = find_rolling_friction(scene, args.target_phi, out, args.seeds, progress=None)
         else:
             result = measure_angles(scene, out, args.seeds, progress=None)
-    except SceneError as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 2
     except EmbankmentError as e:
         print(f"embankment: {e}", file=sys.stderr)
-        return 1
+        return exit_code(e)
     if args.json:
         print(json.dumps(result, indent=2))
     elif args.target_phi is not None:

@@ -8,7 +8,11 @@ class EmbankmentError(Exception):
     """Base of every error the driver raises."""
 
 
-class SceneError(EmbankmentError, ValueError):
+class InvalidInput(EmbankmentError, ValueError):
+    """Input rejected before anything runs (a scene, a study file, an option)."""
+
+
+class SceneError(InvalidInput):
     """An invalid scene: one or more (key, value, rule) problems, found before LIGGGHTS starts."""
 
     def __init__(self, problems: list[tuple[str, object, str]], source: str | None = None):
@@ -40,3 +44,11 @@ class RunInterrupted(EmbankmentError):
 
 class PostProcessError(EmbankmentError):
     """The LIGGGHTS run is done, but ingest or analysis after it failed (the run folder is kept)."""
+
+
+# exit codes of the commands, most specific first
+EXIT_CODES = ((InvalidInput, 2), (LiggghtsNotFound, 3), (RunInterrupted, 130), (EmbankmentError, 1))
+
+
+def exit_code(error: EmbankmentError) -> int:
+    return next(code for kind, code in EXIT_CODES if isinstance(error, kind))

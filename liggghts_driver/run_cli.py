@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound, RunInterrupted, SceneError
+from .errors import EmbankmentError, exit_code
 from .pipeline import after_run
 from .runner import run_scene
 from .scene import load_scene
@@ -25,21 +25,9 @@ def main(args) -> int:
         scene = load_scene(args.scene, {"numerics.np": args.np} if args.np is not None else None)
         out = args.out or DEFAULT_RUNS / scene.name
         manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run)
-    except SceneError as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 2
-    except LiggghtsNotFound as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 3
-    except RunInterrupted as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 130
-    except LiggghtsFailed as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 1
     except EmbankmentError as e:
         print(f"embankment: {e}", file=sys.stderr)
-        return 1
+        return exit_code(e)
     print(f"run folder: {out}")
     print(f"status: {manifest['status']}  grains: {manifest.get('grains')}  frames: {manifest.get('frames')}  "
           f"wall: {manifest.get('wall_s')} s  particle-steps/s: {manifest.get('particle_steps_per_s'):.3g}")

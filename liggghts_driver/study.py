@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from .deck import SETTLED_FILE
-from .errors import EmbankmentError, LiggghtsFailed, PostProcessError, RunInterrupted, SceneError
+from .errors import EmbankmentError, InvalidInput, LiggghtsFailed, PostProcessError, RunInterrupted, SceneError
 from .pipeline import after_run
 from .runner import MANIFEST, Profile, packing_key, read_manifest, run_scene, scene_hash, write_json_atomic
 from .scene import NAME_RE, Scene, apply_overrides, scene_from_dict
@@ -48,7 +48,7 @@ BATCH_WORKERS = 10  # default number of batch jobs (slurm, pbs) when neither the
 MAX_LISTED = 40
 
 
-class StudyError(EmbankmentError, ValueError):
+class StudyError(InvalidInput):
     """An invalid study: problems of the file itself, or of runs whose scene does not validate.
 
     `problems` holds (run id or None, overrides, key, value, rule) tuples.

@@ -6,10 +6,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from .errors import EmbankmentError, LiggghtsNotFound
+from .errors import EmbankmentError, exit_code
 from .pipeline import after_run
 from .runner import Profile
-from .study import (CLUSTER_KINDS, DEFAULT_ROOT, CLUSTER_RULES, StudyError, StudyInterrupted, load_study,
+from .study import (CLUSTER_KINDS, DEFAULT_ROOT, CLUSTER_RULES, StudyError, load_study,
                     run_study, summary_table)
 
 SHOWN = ("status", "wall_s", "particle_steps_per_s", "packing_reused")
@@ -54,18 +54,9 @@ def main(args) -> int:
             print(f"embankment: same scene as an earlier run, left out: {dup}", file=sys.stderr)
         result = run_study(study, args.runs, scheduler=args.scheduler, reuse_packing=not args.no_packing_cache,
                            after=None if args.no_post else after_run)
-    except StudyError as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 2
-    except StudyInterrupted as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 130
-    except LiggghtsNotFound as e:
-        print(f"embankment: {e}", file=sys.stderr)
-        return 3
     except EmbankmentError as e:
         print(f"embankment: {e}", file=sys.stderr)
-        return 1
+        return exit_code(e)
     table = result.table
     counts = table["status"].value_counts().to_dict()
     print(f"study folder: {study.directory(args.runs)}")
