@@ -16,22 +16,10 @@ from analysis.convection import (
     stream_function,
     tracks,
 )
+from tests.synthetic_roll import A, H, L, psi_roll, roll_velocity
 
-L, H = 0.10, 0.06            # m, extent of the roll
-A = 1.0e-5                   # m^2 per cycle, stream-function amplitude (u up to 5e-4 m/cycle)
 SIGMA = 4.0e-4               # m per cycle, per-component step noise
 BIN = 0.005                  # m
-
-
-def psi_roll(x, z):
-    return A * np.sin(np.pi * x / L) * np.sin(np.pi * z / H)
-
-
-def roll_velocity(x, z):
-    """u = dpsi/dz, w = -dpsi/dx, m per cycle."""
-    u = A * np.pi / H * np.sin(np.pi * x / L) * np.cos(np.pi * z / H)
-    w = -A * np.pi / L * np.cos(np.pi * x / L) * np.sin(np.pi * z / H)
-    return u, w
 
 
 def roll_trajectories(n_grains, n_cycles, sigma, seed=0):

@@ -11,9 +11,9 @@ from analysis.diffusion import (
     fluctuations,
     msd_per_grain,
 )
+from tests.synthetic_roll import H, L
+from tests.synthetic_roll import roll_velocity as roll
 
-L, H = 0.10, 0.06            # m
-A = 1.0e-5                   # m^2 per cycle, amplitude of the roll's stream function
 BIN = 0.005                  # m
 
 
@@ -31,12 +31,6 @@ def trajectories(n_grains, n_cycles, velocity, sigma, extent=(L, H), seed=0):
         pos[n + 1, :, 0] += u + noise[:, 0]
         pos[n + 1, :, 2] += w + noise[:, 1]
     return pos
-
-
-def roll(x, z):
-    u = A * np.pi / H * np.sin(np.pi * x / L) * np.cos(np.pi * z / H)
-    w = -A * np.pi / L * np.cos(np.pi * x / L) * np.sin(np.pi * z / H)
-    return u, w
 
 
 def shear(rate):

@@ -15,9 +15,8 @@ from analysis.h5md import H5MDWriter
 from analysis.loaders import load
 from analysis.summary import AnalysisError, analyze, read_analysis
 from liggghts_driver import cli
+from tests.synthetic_roll import A, H, L, roll_velocity
 
-L, H = 0.10, 0.06          # m, extent of the roll
-A = 1.0e-5                 # m^2 per cycle, stream-function amplitude
 SIGMA = 4.0e-4             # m per cycle, per-component step noise: D = SIGMA^2 / 2
 RADIUS = 1.0e-3            # m
 PUSH = 2.0e-3              # m, push displacement at the wall
@@ -34,13 +33,6 @@ SCENE = {"name": "synthetic",
 MANIFEST = {"scene": SCENE, "max_overlap_rel": 0.002,
             "derived": {"timestep_s": DT, "steps_per_half_cycle": HALF, "frames_per_cycle": 2,
                         "thickness_m": 2 * RADIUS, "inertial_number": 0.02}}
-
-
-def roll_velocity(x, z):
-    """u = dpsi/dz, w = -dpsi/dx of psi = A sin(pi x / L) sin(pi z / H), m per cycle."""
-    u = A * np.pi / H * np.sin(np.pi * x / L) * np.cos(np.pi * z / H)
-    w = -A * np.pi / L * np.cos(np.pi * x / L) * np.sin(np.pi * z / H)
-    return u, w
 
 
 def push_displacement(x, z):
