@@ -16,6 +16,7 @@ COMMANDS = {
     "view": "analysis.view_cli",
     "analyze": "analysis.analyze_cli",
     "calibrate": "liggghts_driver.calibrate_cli",
+    "reproduce": "liggghts_driver.reproduce_cli",
 }
 
 

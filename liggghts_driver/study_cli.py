@@ -20,16 +20,7 @@ def configure(p) -> None:
     run = sub.add_parser("run", help="run every run of the study not yet done",
                          description="Run every run of a study not yet done; finished runs are skipped.")
     run.add_argument("study", help="study file (TOML)")
-    run.add_argument("--runs", type=Path, default=DEFAULT_ROOT, help="where study folders go (default: runs)")
-    where = run.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDR", help="join a running Dask scheduler (tcp://host:port)")
-    where.add_argument("--cluster", choices=CLUSTER_KINDS, help="local (default), or batch jobs on SLURM or PBS")
-    run.add_argument("--workers", type=int, help="worker processes (local) or jobs (slurm, pbs)")
-    run.add_argument("--cores", type=int, help="cores per worker (default: the np of the runs)")
-    run.add_argument("--memory", help="memory per worker, e.g. 4GB")
-    run.add_argument("--walltime", help="batch job walltime, HH:MM:SS")
-    run.add_argument("--account", help="batch account")
-    run.add_argument("--queue", help="batch queue or partition")
+    add_cluster_arguments(run)
     run.add_argument("--no-packing-cache", action="store_true", help="fill and settle the pile in every run")
     run.add_argument("--no-post", action="store_true", help="skip ingest and analysis after each run")
     status = sub.add_parser("status", help="print the summary table of a study",
@@ -41,15 +32,35 @@ def configure(p) -> None:
     p.set_defaults(_main=main)
 
 
+def add_cluster_arguments(p) -> None:
+    """--runs and where the runs go: a scheduler, or a cluster kind and its sizes."""
+    p.add_argument("--runs", type=Path, default=DEFAULT_ROOT, help="where study folders go (default: runs)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDR", help="join a running Dask scheduler (tcp://host:port)")
+    where.add_argument("--cluster", choices=CLUSTER_KINDS, help="local (default), or batch jobs on SLURM or PBS")
+    p.add_argument("--workers", type=int, help="worker processes (local) or jobs (slurm, pbs)")
+    p.add_argument("--cores", type=int, help="cores per worker (default: the np of the runs)")
+    p.add_argument("--memory", help="memory per worker, e.g. 4GB")
+    p.add_argument("--walltime", help="batch job walltime, HH:MM:SS")
+    p.add_argument("--account", help="batch account")
+    p.add_argument("--queue", help="batch queue or partition")
+
+
+def with_cluster_options(study, args):
+    """The study with the command line's cluster options applied, LIGGGHTS checked for a local run."""
+    study = dataclasses.replace(study, cluster=_cluster_options(study.cluster, args, study.cores_per_run))
+    if study.cluster.kind == "local" and not args.scheduler:
+        Profile().command(study.cores_per_run)  # LIGGGHTS missing: say so before starting workers
+    return study
+
+
 def main(args) -> int:
     try:
         study = load_study(args.study)
         if args.study_command == "status":
             print_table(summary_table(study, args.runs), args.metrics)
             return 0
-        study = dataclasses.replace(study, cluster=_cluster_options(study.cluster, args, study.cores_per_run))
-        if study.cluster.kind == "local" and not args.scheduler:
-            Profile().command(study.cores_per_run)  # LIGGGHTS missing: say so before starting workers
+        study = with_cluster_options(study, args)
         for dup in study.duplicates:
             print(f"embankment: same scene as an earlier run, left out: {dup}", file=sys.stderr)
         result = run_study(study, args.runs, scheduler=args.scheduler, reuse_packing=not args.no_packing_cache,

@@ -1,0 +1,47 @@
+"""Reproduce the paper by simulation: run a reproduction study on Dask and write its report.
+
+    embankment reproduce --scale small            # runs/reproduce/small.toml -> docs/reproduction.md
+    embankment reproduce --scale paper --cluster slurm --workers 20 --walltime 2-00:00:00
+    embankment reproduce --study my-reproduction.toml --report out/report.md
+
+Finished runs are kept and skipped: run it again to go on, or with --no-run to rewrite the
+report from what has finished.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .errors import EmbankmentError, exit_code
+from .reproduce import SCALES, reproduce, study_file
+from .study import load_study
+from .study_cli import add_cluster_arguments, with_cluster_options
+
+
+def configure(p) -> None:
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--scale", choices=SCALES, default="small",
+                       help="small: a few hundred grains, under an hour on 2 cores (default); "
+                            "paper: the paper's geometry, sized for a cluster")
+    which.add_argument("--study", type=Path, help="a reproduction study file of your own instead")
+    p.add_argument("--report", type=Path, default=Path("docs/reproduction.md"),
+                   help="the Markdown report; figures go to figures/reproduction/ beside it "
+                        "(default: docs/reproduction.md)")
+    p.add_argument("--no-run", action="store_true", help="only measure finished runs and write the report")
+    add_cluster_arguments(p)
+
+
+def main(args) -> int:
+    try:
+        study = load_study(args.study or study_file(args.scale))
+        if not args.no_run:
+            study = with_cluster_options(study, args)
+        report = reproduce(study, args.runs, args.report, scheduler=args.scheduler, run=not args.no_run)
+    except EmbankmentError as e:
+        print(f"embankment: {e}", file=sys.stderr)
+        return exit_code(e)
+    except ValueError as e:  # nothing finished to report on
+        print(f"embankment: {e}", file=sys.stderr)
+        return 1
+    print(f"report: {report}")
+    return 0

@@ -1,0 +1,133 @@
+"""The reproduction: its measurements on prescribed fields with known answers, the sorting of a
+study's runs into ensembles, and a reduced reproduction run end to end (LIGGGHTS, Dask, HDF5,
+analysis, report)."""
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.convection import MeanField, stream_function
+from analysis.reproduction import (cell_speed, flow_by_region, local_exponents, power_law,
+                                   roll_fluxes, steady_window)
+from liggghts_driver.reproduce import FIGURES, roles, study_file
+from liggghts_driver.study import load_study
+from tests.synthetic_roll import A, H, L, roll_velocity
+
+ROOT = Path(__file__).resolve().parents[1]
+REDUCED = ROOT / "tests" / "reproduce" / "reduced.toml"
+
+
+def field_from(u, w, x_edges, z_edges, stderr=0.0):
+    shape = u.shape
+    se = np.full(shape, stderr)
+    return MeanField(x_edges, z_edges, u, w, se, se.copy(), np.full(shape, 50))
+
+
+def roll_field(n=40):
+    x_edges, z_edges = np.linspace(0, L, n + 1), np.linspace(0, H, n + 1)
+    x, z = np.meshgrid(0.5 * (x_edges[1:] + x_edges[:-1]), 0.5 * (z_edges[1:] + z_edges[:-1]), indexing="ij")
+    return field_from(*roll_velocity(x, z), x_edges, z_edges)
+
+
+def test_the_steady_window_is_the_last_half_of_the_cycles_and_at_least_three():
+    assert steady_window(12) == 6
+    assert steady_window(300) == 150
+    assert steady_window(4) == 1
+    assert steady_window(2) == 0
+
+
+def test_cell_speed_removes_the_noise_floor_and_keeps_a_real_flow():
+    rng = np.random.default_rng(1)
+    sigma, shape = 1e-4, (30, 20)
+    edges = np.linspace(0, 0.1, 31), np.linspace(0, 0.06, 21)
+    noise = field_from(rng.normal(0, sigma, shape), rng.normal(0, sigma, shape), *edges, stderr=sigma)
+    raw = np.hypot(noise.u, noise.w).mean()
+    assert raw > sigma  # the floor a plain |u| would report for no flow at all
+    assert np.nanmean(cell_speed(noise)) < 0.45 * raw
+    flow = field_from(10 * sigma + rng.normal(0, sigma, shape), rng.normal(0, sigma, shape), *edges, stderr=sigma)
+    assert np.nanmean(cell_speed(flow)) == pytest.approx(10 * sigma, rel=0.02)
+
+
+def test_the_prescribed_roll_goes_down_the_wall_and_back_along_the_surface():
+    fld = roll_field()
+    out = flow_by_region(fld, fld.x, np.full(len(fld.x), H), layer_m=0.1 * H)
+    assert out["w_wall"] < 0 and out["u_surface"] < 0
+    assert sum(out[f"share_{r}"] for r in ("wall", "surface", "bulk")) == pytest.approx(1.0)
+    # the bulk holds most cells of this roll, and its speed vanishes nowhere but at the centre
+    assert out["share_bulk"] > out["share_wall"]
+    roll, counter = roll_fluxes(stream_function(fld))
+    assert roll == pytest.approx(A, rel=0.03)
+    assert counter < 0.03 * A
+    reverse = field_from(-fld.u, -fld.w, fld.x_edges, fld.z_edges)
+    assert roll_fluxes(stream_function(reverse))[1] == pytest.approx(A, rel=0.03)
+
+
+def test_power_laws_recover_their_exponent_and_its_local_values():
+    rng = np.random.default_rng(2)
+    x = np.repeat([0.0025, 0.005, 0.0075, 0.01], 5)
+    y = 3.0 * x**1.7 * rng.lognormal(0, 0.1, len(x))
+    fit = power_law(x, y)
+    assert abs(fit["exponent"] - 1.7) < 3 * fit["exponent_err"] and fit["exponent_err"] < 0.1
+    levels = np.array([0.001, 0.002, 0.004])
+    loc = local_exponents(levels, levels**2, 0.05 * levels**2)
+    assert np.allclose(loc["exponent"], 2.0)
+    assert np.allclose(loc["exponent_err"], np.hypot(0.05, 0.05) / np.log(2))
+    assert np.isnan(power_law([1, 1, 1], [1, 2, 3])["exponent"])  # one stroke: no exponent
+
+
+def test_the_reproduction_studies_load_and_sort_into_their_ensembles():
+    small = roles(load_study(study_file("small")))
+    assert len(small) == 24 and sorted(small.loc[small["sweep"], "amplitude_m"].unique()) == [0.0025, 0.005, 0.0075, 0.01]
+    ref = small[small["at_ref"]]
+    assert set(ref["initial_slope_deg"]) == {0.0, 20.6, 30.0}
+    assert (ref["lid_kg"] > 0).sum() == 3 and (~ref["base_material"]).sum() == 3
+    paper = roles(load_study(study_file("paper")))
+    assert paper["amplitude_m"].max() == 0.04 and paper["cycles"].min() >= 100
+    assert load_study(study_file("paper")).runs[0].scene.geometry.length_m == 0.5
+
+
+@pytest.mark.liggghts
+def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
+    report = tmp_path / "docs" / "reproduction.md"
+    cmd = [sys.executable, "-m", "liggghts_driver.cli", "reproduce", "--study", str(REDUCED),
+           "--runs", str(tmp_path / "runs"), "--report", str(report), "--workers", "2"]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    text = report.read_text()
+    for section in ("1. Active and passive", "2. The slope", "3. Hardening", "4. The flow", "5. Open questions", "Cost"):
+        assert f"## {section}" in text
+    assert "(10 runs measured, 0 missing)" in text
+    figures = re.findall(r"!\[[^\]]*\]\((figures/reproduction/[^)]+)\)", text)
+    assert sorted(Path(f).name for f in figures) == sorted(FIGURES)
+    for f in figures:
+        assert (report.parent / f).stat().st_size > 10_000
+    # every figure says which runs made it, with their model and cost
+    captions = [line for line in text.splitlines() if line.startswith("*") and "Runs:" in line]
+    assert len(captions) == len(FIGURES)
+    assert all("Model: inplane, E = 2e+06 Pa" in c and "s of LIGGGHTS" in c for c in captions)
+    # the calibrated angle and the Coulomb comparison are numbers, not placeholders
+    section1 = text[text.index("## 1."):text.index("## 2.")]
+    row = next(line for line in section1.splitlines() if line.startswith("| x0 = 6 mm | "))
+    phi = float(row.split("|")[2].split("+/-")[0])
+    assert 5 < phi < 45
+    exponent = re.search(r"Convection speed: a power law through all runs gives x0\^(-?[\d.]+) \+/- ([\d.]+)", text)
+    assert exponent and np.isfinite(float(exponent.group(1)))
+
+    # a second call runs nothing and rewrites the same report from the finished runs
+    again = subprocess.run(cmd[:-2] + ["--no-run"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert report.read_text() == text
+
+
+def test_a_report_with_no_finished_run_says_so(tmp_path):
+    cmd = [sys.executable, "-m", "liggghts_driver.cli", "reproduce", "--study", str(REDUCED),
+           "--runs", str(tmp_path / "runs"), "--report", str(tmp_path / "r.md"), "--no-run"]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1
+    assert "no finished run to report on (10 missing)" in done.stderr
+    assert not (tmp_path / "r.md").exists()
