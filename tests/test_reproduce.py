@@ -14,7 +14,8 @@ import pytest
 from analysis.convection import MeanField, stream_function
 from analysis.reproduction import (cell_speed, flow_by_region, local_exponents, power_law,
                                    roll_fluxes, steady_window)
-from liggghts_driver.reproduce import FIGURES, roles, study_file
+from analysis.reproduction_report import FIGURES
+from liggghts_driver.reproduce import roles, study_file
 from liggghts_driver.study import load_study
 from tests.synthetic_roll import A, H, L, roll_velocity
 
