@@ -72,7 +72,8 @@ def flow_by_region(field, surface_x_m, surface_h_m, layer_m) -> dict:
     (`share_<region>`), plus
     `w_wall` (mean vertical displacement in the wall layer: < 0 when grains go down along the
     wall) and `u_surface` (mean horizontal displacement in the surface layer: < 0 toward the
-    wall, i.e. down the slope)."""
+    wall, i.e. down the slope), and `drift_u` (mean u over all cells: 0 for a steady flow
+    between the fixed walls, so a drift of the pile such as compaction)."""
     x, z = np.meshgrid(field.x, field.z, indexing="ij")
     h = np.interp(x, surface_x_m, np.where(np.isfinite(surface_h_m), surface_h_m, np.nan))
     label = np.where(x < layer_m, "wall", np.where(h - z < layer_m, "surface", "bulk"))
@@ -84,6 +85,9 @@ def flow_by_region(field, surface_x_m, surface_h_m, layer_m) -> dict:
         cells = ok & (label == region)
         out[f"speed_{region}"] = float(speed[cells].mean()) if cells.any() else np.nan
         out[f"share_{region}"] = float(speed[cells].sum() / total) if total > 0 else np.nan
+    # a steady flow between fixed walls carries no net horizontal flux through any section: a
+    # mean u over the pile is a drift (compaction or creep), not part of a roll
+    out["drift_u"] = float(np.nanmean(field.u))
     wall = ok & (label == "wall")
     surface = ok & (label == "surface")
     out["w_wall"] = float(field.w[wall].mean()) if wall.any() else np.nan
@@ -124,6 +128,7 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
         "beta_steady_sd_deg": float(window["beta_deg"].std(ddof=1)) if len(window) > 1 else np.nan,
         "speed": float(np.nanmean(cell_speed(steady.field))),
         "speed_raw": mean_speed(steady.field),
+        "divergence_ratio": steady.metrics.get("divergence_ratio"),
         "roll_flux": roll_fluxes(steady.psi)[0], "counter_flux": roll_fluxes(steady.psi)[1],
         "wall_s": manifest.get("wall_s"), "particle_steps_per_s": manifest.get("particle_steps_per_s"),
         "n_grains": int(run.n_grains),

@@ -238,18 +238,23 @@ def flow_section(doc: "Doc", ctx: Context) -> None:
         if fig is not None:
             doc.figure(fig, "push_pull.png", f"Mean displacement over the push and over the pull, "
                        f"{r.setting} (run {r.run_id}, steady window)", pd.DataFrame([r]))
-    rows = [[s, len(g), _pm(g["speed"] * 1e3), _pm(g["roll_flux"] * 1e6), _pm(g["counter_flux"] * 1e6),
-             _pm(g["w_wall"] * 1e3), _pm(g["u_surface"] * 1e3), _negative(g["w_wall"]), _negative(g["u_surface"])]
+    rows = [[s, len(g), _pm(g["speed"] * 1e3), _pm(g["drift_u"] * 1e3), _pm(g["divergence_ratio"]),
+             _pm(g["roll_flux"] * 1e6), _pm(g["counter_flux"] * 1e6), _pm(g["w_wall"] * 1e3),
+             _pm(g["u_surface"] * 1e3), _negative(g["w_wall"]), _negative(g["u_surface"])]
             for s, g in ctx.runs.groupby("setting", sort=False)]
-    doc.table(["setting", "runs", "speed (mm/cycle)", "roll flux (mm^2/cycle)", "counter-roll flux",
-               "w at the wall (mm/cycle)", "u at the surface (mm/cycle)", "w_wall < 0", "u_surface < 0"], rows)
+    doc.table(["setting", "runs", "speed (mm/cycle)", "drift u (mm/cycle)", "divergence ratio",
+               "roll flux (mm^2/cycle)", "counter-roll flux", "w at the wall (mm/cycle)",
+               "u at the surface (mm/cycle)", "w_wall < 0", "u_surface < 0"], rows)
     doc.p("The paper's roll goes down along the wall (w < 0 in the wall layer, 3 D thick), up and "
           "away from the wall along the shear band, and back toward the wall down the free surface "
           "(u < 0 in the surface layer, 3 D thick); its stream function is positive (`roll flux`, "
           "the largest psi, the grain area carried round per cycle); a roll turning the other way "
           "shows as `counter-roll flux` (minus the smallest psi). Speeds are the noise-corrected "
           "|mean displacement per cycle| averaged over the cells of the steady window "
-          "(`analysis.reproduction.cell_speed`).")
+          "(`analysis.reproduction.cell_speed`). A steady flow between the fixed walls has no net "
+          "horizontal flux, so `drift u` (the mean u over the cells) measures what is not steady "
+          "(the pile compacting or creeping toward the far wall); the divergence ratio is 0 for an "
+          "incompressible flow and about 0.7 for noise (`analysis.convection.divergence_ratio`).")
     g = ctx.runs
     doc.finding(f"Roll direction over all {len(g)} runs: down along the wall in {_negative(g['w_wall'])}, "
                 f"toward the wall along the surface in {_negative(g['u_surface'])}; the paper's roll "
