@@ -3,8 +3,9 @@ setting) and compare every setting with the most faithful one (its first [[runs]
 
 For each observable the error of a setting is the difference of its ensemble mean from the
 reference's, with the standard error of that difference, both in units of the reference's
-run-to-run standard deviation; the cost is the median wall time per run and the particle-steps
-per second. Prints the table (Markdown) and writes docs/figures/speed-vs-error.png.
+run-to-run standard deviation; the cost is the median wall time per run, its ratio to the
+default in-plane model's, the particle-steps per second (LIGGGHTS' spheres) and the grain-steps
+per second (a cylinder of the `cylinders` model is several spheres). Prints the table (Markdown) and writes docs/figures/speed-vs-error.png.
 
     .venv/bin/python bench/speed_vs_error.py [--workers 2]
 """
@@ -25,6 +26,7 @@ import pandas as pd  # noqa: E402
 from liggghts_driver.study import load_study, run_study  # noqa: E402
 
 STUDY = Path("runs/studies/speed-vs-error.toml")
+DEFAULT_SETTING = "kind=inplane"  # the cost ratios are to this setting
 OBSERVABLES = {  # metric column -> label
     "metrics.P_max_N": "P max, last cycle (N)",
     "metrics.beta_deg": "slope after the last cycle (deg)",
@@ -46,8 +48,10 @@ def compare(df: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for name in order:
         g = df[df["setting"] == name]
+        spheres = g["spheres_per_grain"] if "spheres_per_grain" in g else 1
         row = {"setting": name, "runs": len(g), "wall_s": g["wall_s"].median(),
-               "particle_steps_per_s": g["particle_steps_per_s"].median()}
+               "particle_steps_per_s": g["particle_steps_per_s"].median(),
+               "grain_steps_per_s": (g["particle_steps_per_s"] / spheres).median()}
         for col, label in OBSERVABLES.items():
             spread = ref[col].std(ddof=1)
             diff = g[col].mean() - ref[col].mean()
@@ -60,7 +64,20 @@ def compare(df: pd.DataFrame) -> pd.DataFrame:
         rows.append(row)
     out = pd.DataFrame(rows)
     out["speedup"] = out["wall_s"].iloc[0] / out["wall_s"]
+    default = out.loc[out["setting"] == DEFAULT_SETTING, "wall_s"]
+    out["cost_vs_default"] = out["wall_s"] / default.iloc[0] if len(default) else float("nan")
     return out
+
+
+def with_spheres_per_grain(df: pd.DataFrame, study) -> pd.DataFrame:
+    """The spheres of one grain of each run (1 for the sphere models), from its manifest."""
+    from liggghts_driver.runner import read_manifest
+
+    study_dir = study.directory()
+    df = df.copy()
+    df["spheres_per_grain"] = [((read_manifest(study_dir / rid) or {}).get("derived") or {}).get("spheres_per_grain", 1)
+                               for rid in df["run_id"]]
+    return df
 
 
 def figure(table: pd.DataFrame, path: Path) -> None:
@@ -83,12 +100,12 @@ def figure(table: pd.DataFrame, path: Path) -> None:
 
 
 def markdown(table: pd.DataFrame) -> str:
-    head = "| setting | runs | wall s (median) | particle-steps/s | speedup | " + " | ".join(
-        f"{label}: mean, error (SDs)" for label in OBSERVABLES.values()) + " |"
-    lines = [head, "|" + "---|" * (5 + len(OBSERVABLES))]
+    head = ("| setting | runs | wall s (median) | cost vs in-plane | particle-steps/s | grain-steps/s | speedup | "
+            + " | ".join(f"{label}: mean, error (SDs)" for label in OBSERVABLES.values()) + " |")
+    lines = [head, "|" + "---|" * (7 + len(OBSERVABLES))]
     for _, r in table.iterrows():
-        cells = [r["setting"], str(r["runs"]), f"{r['wall_s']:.1f}", f"{r['particle_steps_per_s']:.3g}",
-                 f"{r['speedup']:.2f}"]
+        cells = [r["setting"], str(r["runs"]), f"{r['wall_s']:.1f}", f"{r['cost_vs_default']:.2f}",
+                 f"{r['particle_steps_per_s']:.3g}", f"{r['grain_steps_per_s']:.3g}", f"{r['speedup']:.2f}"]
         cells += [f"{r[c]:.3g}, {r[c + '.err']:+.2f} +/- {r[c + '.err_se']:.2f}" for c in OBSERVABLES]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -103,7 +120,7 @@ def main() -> None:
         run_study(study)
     from liggghts_driver.study import summary_table
 
-    table = compare(summary_table(study))
+    table = compare(with_spheres_per_grain(summary_table(study), study))
     figure(table, Path("docs/figures/speed-vs-error.png"))
     print(markdown(table))
 

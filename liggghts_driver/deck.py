@@ -8,7 +8,8 @@ import jinja2
 import numpy as np
 
 from . import derived as dv
-from .derived import Derived, derive
+from .derived import Derived, cylinder_layout, derive, next_prime
+from .errors import InvalidInput
 from .scene import Scene
 
 TEMPLATE = "bulldozer.in.j2"
@@ -19,6 +20,9 @@ FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
 TRIANGLE_ORDER = 15  # odd harmonics kept in the triangle wave (1, 3, ..., 29)
+# cylinders: LIGGGHTS' timestep check rates the small rim spheres as free spheres; they move with
+# the body's mass, so its warning is raised from this fraction of their Rayleigh time instead of 0.25
+CYLINDER_CHECK_FRACTION = 0.5
 
 
 def strobe_file(scene: Scene) -> str:
@@ -71,6 +75,27 @@ def _dump_format(columns: list[str]) -> str:
     return " ".join("%d" if c in ("id", "type") else "%.10e" for c in columns)
 
 
+def cylinders_context(scene: Scene, d: Derived) -> dict:
+    """The multisphere templates (one per diameter class), their seeds and the insertion region."""
+    lay = cylinder_layout(scene)
+    L = lay["length_m"]
+    seed = d.seeds[1]
+    sizes = []
+    total = sum(s["mass_kg"] for s in lay["sizes"])
+    for s in lay["sizes"]:
+        seed = next_prime(seed + 1)
+        sizes.append({**s, "seed": seed, "mass_fraction": s["mass_kg"] / total,  # LIGGGHTS takes mass fractions: these give equal numbers
+                      "inertia": [f"{v:.10g}" for v in s["inertia"]]})
+    dist_seed = next_prime(seed + 1)
+    insert_seed = next_prime(dist_seed + 1)
+    margin = 0.6 * d.diameter_max_m
+    half_y = 0.5 * (d.plate_y_m - L / 2)  # centres this close to mid-gap: no body starts in a plate
+    region = (margin, scene.geometry.length_m - margin, -half_y, half_y, margin, d.box_z_m[1] - 2 * d.diameter_max_m)
+    return {"sizes": sizes, "spheres": lay["spheres"], "n_core": lay["n_core"], "end_spheres": lay["end_spheres"],
+            "dist_seed": dist_seed, "insert_seed": insert_seed, "fill_region": region,
+            "check_fraction": CYLINDER_CHECK_FRACTION}
+
+
 def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> dict:
     d = d or derive(scene)
     mat = scene.material
@@ -90,9 +115,14 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> di
                if mat.rolling_friction > 0 else None)
     thermo = scene.numerics.thermo_every or max(100, d.steps_per_half_cycle // 10)
     columns = list(scene.output.dump_columns)
+    cylinders = scene.model.kind == "cylinders"
+    if cylinders and packing:
+        raise InvalidInput("a settled pile cannot be reused by a cylinders run: a LIGGGHTS data file does not "
+                           "keep multisphere bodies (run it without a packing)")
     return {
         "scene": scene, "d": d, "g": scene.geometry, "gr": scene.grains, "mat": mat,
-        "b": scene.bulldozer, "lid": scene.lid, "plates": scene.model.kind == "plates",
+        "b": scene.bulldozer, "lid": scene.lid, "plates": scene.model.kind in ("plates", "cylinders"),
+        "cylinders": cylinders, "cyl": cylinders_context(scene, d) if cylinders else None,
         "types": T, "n_types": dv.N_TYPES,
         "restitution": _pair_matrix({}, mat.restitution), "friction": friction, "rolling": rolling,
         "thermo_every": thermo,
@@ -129,8 +159,15 @@ def wall_stl(scene: Scene, d: Derived | None = None) -> str:
 
 def fill_data(scene: Scene, d: Derived | None = None) -> str:
     """The initial packing as a LIGGGHTS data file: a square lattice of grains with uniform random
-    diameters D (1 +/- polydispersity), drawn from the scene's seed (the same on any process count)."""
+    diameters D (1 +/- polydispersity), drawn from the scene's seed (the same on any process count).
+    For cylinders, the box alone: multisphere bodies are inserted by the deck."""
     d = d or derive(scene)
+    if scene.model.kind == "cylinders":
+        (x0, x1), (y0, y1), (z0, z1) = d.box_x_m, d.box_y_m, d.box_z_m
+        return "\n".join([f"LIGGGHTS data file: the box of scene {scene.name} (cylinders are inserted)", "",
+                          "0 atoms", f"{dv.N_TYPES} atom types", "",
+                          f"{x0:.10g} {x1:.10g} xlo xhi", f"{y0:.10g} {y1:.10g} ylo yhi",
+                          f"{z0:.10g} {z1:.10g} zlo zhi"]) + "\n"
     gr = scene.grains
     rng = np.random.default_rng(scene.model.seed)
     s = d.lattice_spacing_m

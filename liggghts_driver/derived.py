@@ -11,6 +11,11 @@ RANDOM_AREA_FRACTION = 0.83
 LATTICE_SLACK = 1.02  # fill-lattice spacing in largest diameters: no initial overlaps
 FILL_FACTOR = 1.3  # the lattice is filled this much above h0, settled, then trimmed to h0
 
+# cylinders: a polydisperse pile is inserted from this many diameter classes (one template each)
+CYLINDER_SIZES = 5
+CYLINDER_END_SPHERES = 3  # default spheres on the rim of each end face
+CYLINDER_SETTLE_EXTRA_S = 0.1  # after the fall from the insertion region, before the first settling
+
 # LIGGGHTS atom types; the wall objects carry their own type so each pair has its own friction
 TYPE_GRAIN, TYPE_BULLDOZER, TYPE_FLOOR, TYPE_PLATE, TYPE_LID = 1, 2, 3, 4, 5
 N_TYPES = 5
@@ -63,6 +68,8 @@ class Derived:
     seeds: tuple[int, int]  # primes above 10000 for LIGGGHTS' random()
     particle_steps_estimate: float
     inertial_number: float  # estimate at the wall's top speed, sheared over h0, at mid-depth pressure
+    spheres_per_grain: int  # 1 for the sphere kinds; the spheres of one cylinder
+    fill_steps: int  # cylinders: steps of the insertion stage (fall included); 0 for the lattice fill
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -71,6 +78,48 @@ class Derived:
 def rayleigh_time(radius_m: float, density_kg_m3: float, shear_modulus_pa: float, poisson: float) -> float:
     """Rayleigh time of a sphere, as LIGGGHTS' check/timestep/gran computes it."""
     return math.pi * radius_m * math.sqrt(density_kg_m3 / shear_modulus_pa) / (0.1631 * poisson + 0.8766)
+
+
+def cylinder_layout(scene) -> dict:
+    """The cylinders' sphere model: diameter classes and, for each, the spheres of one d x L body.
+
+    Each cylinder (axis along y, centre at the origin) is
+    - a core of `n_core` spheres of diameter c = min(d, L) on the axis (odd, one at the centre,
+      at most c/2 apart), the disc where the grains touch in the plane (of diameter L, not d, for
+      grains wider than L: the rims below then reach d/2 at 2 x `end` points);
+    - two rims of `end` spheres of radius min(d, L)/4, centred at y = +/-(L/2 - r) and a distance
+      d/2 - r from the axis, so that they reach the end faces (y = +/-L/2) and the edge of the disc
+      (d/2); the two rims are staggered by half a step. They rest on the plates off the axis, so the
+      plate friction resists the grain's rotation in the plane as on a flat end.
+    The body has the mass and inertia tensor of a solid d x L cylinder. The first sphere of every
+    body is the central core sphere: the stroboscopic dump writes that one, at the body's centre.
+    """
+    gr = scene.grains
+    D, p = gr.diameter_m, gr.polydispersity
+    L = gr.length_m if gr.length_m is not None else D
+    end = scene.model.end_spheres or CYLINDER_END_SPHERES
+    n_sizes = CYLINDER_SIZES if p > 0 else 1
+    diameters = [D * (1 + p * (2 * k + 1 - n_sizes) / n_sizes) for k in range(n_sizes)]
+    c_min = min(diameters[0], L)
+    n_core = 1 if L <= 1.5 * c_min else 2 * math.ceil((L - c_min) / c_min) + 1
+    sizes = []
+    for d in diameters:
+        c = min(d, L)
+        core_y = [0.0] if n_core == 1 else [(j - (n_core - 1) / 2) * (L - c) / (n_core - 1) for j in range(n_core)]
+        core_y.sort(key=abs)  # the central sphere first
+        spheres = [(0.0, y, 0.0, c / 2) for y in core_y]
+        r = min(d, L) / 4
+        arm = d / 2 - r
+        for side, offset in ((1, 0.0), (-1, 0.5)):
+            for j in range(end):
+                a = 2 * math.pi * (j + offset) / end
+                spheres.append((arm * math.cos(a), side * (L / 2 - r), arm * math.sin(a), r))
+        mass = gr.density_kg_m3 * math.pi * d**2 / 4 * L
+        i_axis = mass * d**2 / 8
+        i_cross = mass * (3 * d**2 / 4 + L**2) / 12
+        sizes.append({"diameter_m": d, "mass_kg": mass, "inertia": (i_cross, 0.0, 0.0, i_axis, 0.0, i_cross),
+                      "spheres": spheres, "core_radius_m": c / 2, "rim_radius_m": r})
+    return {"sizes": sizes, "n_core": n_core, "end_spheres": end, "spheres": n_core + 2 * end, "length_m": L}
 
 
 def derive(scene) -> Derived:
@@ -108,6 +157,9 @@ def derive(scene) -> Derived:
     if scene.model.kind == "plates":
         plate_y = scene.model.plate_gap * max(d_max, L if gr.length_m is not None else d_max) / 2
         box_y = (-plate_y - d_max, plate_y + d_max)
+    elif scene.model.kind == "cylinders":
+        plate_y = scene.model.plate_gap * L / 2  # the gap fits the length, the same for every grain
+        box_y = (-plate_y - d_max, plate_y + d_max)
     else:
         plate_y = None
         box_y = (-d_max, d_max)
@@ -131,6 +183,13 @@ def derive(scene) -> Derived:
     s1 = next_prime(seed_base)
     s2 = next_prime(s1 + 1)
     cycle_steps = 2 * b.cycles * n_half
+    if scene.model.kind == "cylinders":
+        spheres = cylinder_layout(scene)["spheres"]
+        # inserted up to the top of the box: the time to fall from there, then a little more
+        fall_s = math.sqrt(2 * (top - 2 * d_max) / GRAVITY_M_S2)
+        fill_steps = math.ceil((fall_s + CYLINDER_SETTLE_EXTRA_S) / dt)
+    else:
+        spheres, fill_steps = 1, 0
     return Derived(
         diameter_min_m=d_min, diameter_max_m=d_max, thickness_m=L, grain_mass_kg=mass,
         sphere_density_kg_m3=sphere_rho, shear_modulus_pa=G, rayleigh_time_s=t_r,
@@ -143,8 +202,8 @@ def derive(scene) -> Derived:
         lid_spacing_m=lid_fields[0], lid_x_m=lid_fields[1], lid_z_m=lid_fields[2],
         lid_count=lid_fields[3], lid_sphere_density_kg_m3=lid_fields[4],
         seeds=(s1, s2),
-        particle_steps_estimate=float(n_est) * (cycle_steps + 2 * settle_steps),
-        inertial_number=inertial_number(scene),
+        particle_steps_estimate=float(n_est) * spheres * (cycle_steps + 2 * settle_steps + fill_steps),
+        inertial_number=inertial_number(scene), spheres_per_grain=spheres, fill_steps=fill_steps,
     )
 
 

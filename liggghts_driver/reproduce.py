@@ -18,6 +18,11 @@ from .pipeline import after_run
 from .study import DEFAULT_ROOT, Study, load_study, read_manifest, run_study
 
 SCALES = ("small", "paper")
+# A run restarted from another run's settled pile (the study's packing cache) starts without the
+# contacts' tangential history; in docs/speed-vs-error.md such runs came out ~3 run-to-run SDs
+# flatter after 4 cycles than runs that settled their own pile. Ensembles compared with each
+# other here must not differ by that, so the reproduction never reuses a packing.
+PACKING_CACHE = False
 STUDY_DIR = Path(__file__).resolve().parent.parent / "runs" / "reproduce"
 
 
@@ -32,7 +37,7 @@ def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, sc
     from analysis.reproduction_report import write_report
 
     if run:
-        run_study(study, root, scheduler=scheduler, after=after_run, progress=progress)
+        run_study(study, root, scheduler=scheduler, reuse_packing=PACKING_CACHE, after=after_run, progress=progress)
     report = Path(report) if report is not None else Path("docs/reproduction.md")
     write_report(collect(study, root), report)
     return report

@@ -17,7 +17,7 @@ from typing import Any
 
 from .errors import SceneError
 
-MODEL_KINDS = ("inplane", "plates")
+MODEL_KINDS = ("inplane", "plates", "cylinders")
 WAVEFORMS = ("cosine", "triangle")
 DUMP_FORMATS = ("text", "binary")
 DUMP_COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz",
@@ -98,10 +98,14 @@ class Lid:
 @dataclass(frozen=True)
 class Model:
     kind: str = spec(_rule(lambda v: v in MODEL_KINDS, f"must be one of {', '.join(MODEL_KINDS)}"), "inplane",
-                     doc="inplane: spheres held in the x-z plane; plates: a monolayer between two glass plates")
+                     doc="inplane: spheres held in the x-z plane; plates: a monolayer of spheres between two glass plates; "
+                         "cylinders: d x L cylinders (axis along y) made of overlapping spheres, between the plates")
     seed: int = spec(_rule(lambda v: 0 <= v < 10**9, "must be an integer within [0, 1e9)"), 1)
-    plate_gap: float = spec(_rule(lambda v: 1.0 < v <= 2.0, "must lie within (1, 2] (in largest grain diameters)"),
-                            1.05, doc="plate gap in units of the largest grain diameter")
+    plate_gap: float = spec(_rule(lambda v: 1.0 < v <= 2.0, "must lie within (1, 2] (in largest grain diameters; in lengths L for cylinders)"),
+                            1.05, doc="plate gap in units of the largest grain diameter (plates) or of the length L (cylinders)")
+    end_spheres: int | None = spec(_rule(lambda v: 2 <= v <= 12, "must be an integer within [2, 12]"), None,
+                                   doc="cylinders: spheres on the rim of each end face (they give the flat ends their "
+                                       "friction on the plates); default 3, so 7 spheres per cylinder when L <= 1.5 d")
 
 
 @dataclass(frozen=True)
@@ -268,6 +272,10 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
     if m.kind == "plates" and gr.length_m is not None and gr.length_m > m.plate_gap * d_max:
         problems.append(("[grains] length_m", gr.length_m,
                          f"grains wider than the plate gap ({m.plate_gap * d_max:g} m) cannot fit between the plates"))
+    if m.kind != "cylinders" and m.end_spheres is not None:
+        problems.append(("[model] end_spheres", m.end_spheres, "applies to kind = cylinders only"))
+    if m.kind == "cylinders":
+        problems += _cylinder_problems(scene)
     if problems:
         raise SceneError(problems, source)
     d = derive(scene)
@@ -298,6 +306,28 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
                              "the lid needs a pile longer than the stroke by at least 6 grain diameters"))
     if problems:
         raise SceneError(problems, source)
+
+
+CYLINDER_MAX_GAP = 1.2  # in lengths L: a wider gap lets the cylinders tilt out of the layer
+
+
+def _cylinder_problems(scene: Scene) -> list[tuple[str, object, str]]:
+    """Rules of the cylinders kind: a shape the sphere model can build, a gap that fits L, serial runs."""
+    gr, m = scene.grains, scene.model
+    problems = []
+    L = gr.length_m if gr.length_m is not None else gr.diameter_m
+    if not 0.5 * gr.diameter_m <= L <= 2 * gr.diameter_m:
+        problems.append(("[grains] length_m", L, "must lie within [0.5, 2] grain diameters for cylinders"))
+    if m.plate_gap > CYLINDER_MAX_GAP:
+        problems.append(("[model] plate_gap", m.plate_gap,
+                         f"must be at most {CYLINDER_MAX_GAP} lengths L for cylinders: a wider gap "
+                         "lets them tilt out of the layer"))
+    if scene.numerics.np != 1:
+        problems.append(("[numerics] np", scene.numerics.np,
+                         "must be 1 for cylinders: multisphere bodies run serially in LIGGGHTS-PUBLIC"))
+    if scene.lid is not None:
+        problems.append(("[lid] mass_kg", scene.lid.mass_kg, "a lid is not available with cylinders"))
+    return problems
 
 
 def load_scene(path: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
@@ -351,6 +381,9 @@ def scene_reference() -> str:
             "- `height_m` at least 4 and `length_m` at least 8 of the largest grains, D (1 + polydispersity);",
             "- at least 50 grains in the pile (and at most 5e6), at least 50 grains per MPI process;",
             "- `plates`: grains no longer than the plate gap;",
+            "- `cylinders`: `length_m` within [0.5, 2] diameters (default D), the gap (`plate_gap` times L) at most",
+            f"  {CYLINDER_MAX_GAP} L, one MPI process, no lid;"
+            " `end_spheres` only with cylinders;",
             "- the timestep (given or derived) at most 0.3 of the Rayleigh time of the smallest grain;",
             "  it is then shortened so that a half period is a whole number of steps (the extremes fall on steps);",
             "- the peak wall acceleration x0/2 (2 pi / T)^2 below g;",

@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import jinja2
+import numpy as np
 import pytest
 
 from liggghts_driver import deck
-from liggghts_driver.derived import derive
+from liggghts_driver.derived import cylinder_layout, derive
+from liggghts_driver.errors import InvalidInput
 from liggghts_driver.scene import apply_overrides, scene_from_dict
 
 
@@ -68,3 +70,43 @@ def test_triangle_harmonics_sum_to_the_stroke(tiny_dict):
     n = int(words[words.index("order") + 1])
     amps = [float(w) for w in words[words.index("amplitude") + 1: words.index("amplitude") + 1 + n]]
     assert sum(-2 * a for a in amps) == pytest.approx(scene.bulldozer.amplitude_m, rel=1e-12)
+
+
+def test_cylinders_deck_inserts_multisphere_bodies_between_plates(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"model.kind": "cylinders"}))
+    d = derive(scene)
+    text = deck.render_deck(scene)
+    assert text.count("particletemplate/multisphere") == 5  # one per diameter class
+    assert "fix integrate   all multisphere" in text and "nve/sphere" not in text and "setforce" not in text
+    assert text.count("primitive type 4 yplane") == 2
+    assert "insert/pack" in text and "orientation template" in text
+    assert f"variable        iscore atom (id-1)%{d.spheres_per_grain}==0" in text
+    assert "dump strobe     core custom" in text and "delete_atoms    group cut" in text
+    assert "write_data" not in text
+    assert "0 atoms" in deck.fill_data(scene) and "Atoms" not in deck.fill_data(scene)
+    with pytest.raises(InvalidInput, match="multisphere"):
+        deck.render_deck(scene, packing=True)
+
+
+@pytest.mark.parametrize("length,end", [(None, 3), (0.004, 2), (0.009, 5)])
+def test_cylinder_spheres_fill_the_cylinder_and_reach_its_faces_and_edge(tiny_dict, length, end):
+    over = {"model.kind": "cylinders", "model.end_spheres": end}
+    if length:
+        over["grains.length_m"] = length
+    scene = scene_from_dict(apply_overrides(tiny_dict, over))
+    lay = cylinder_layout(scene)
+    L = lay["length_m"]
+    assert len(lay["sizes"]) == 5 and lay["spheres"] == lay["n_core"] + 2 * end and lay["n_core"] % 2 == 1
+    for s in lay["sizes"]:
+        dia = s["diameter_m"]
+        xyz = np.array([p[:3] for p in s["spheres"]])
+        r = np.array([p[3] for p in s["spheres"]])
+        assert len(r) == lay["spheres"]
+        np.testing.assert_allclose(xyz[0], 0.0, atol=1e-15)  # the central sphere first: the dumped one
+        radial = np.hypot(xyz[:, 0], xyz[:, 2]) + r
+        axial = np.abs(xyz[:, 1]) + r
+        assert radial.max() == pytest.approx(dia / 2) and np.all(radial <= dia / 2 + 1e-12)
+        assert axial.max() == pytest.approx(L / 2) and np.all(axial <= L / 2 + 1e-12)
+        assert np.sum(np.isclose(axial, L / 2) & (np.hypot(xyz[:, 0], xyz[:, 2]) > 0)) == 2 * end  # rims on both faces
+        np.testing.assert_allclose(xyz.mean(axis=0)[[0, 2]], 0.0, atol=1e-15)  # balanced about the axis
+        assert s["mass_kg"] == pytest.approx(scene.grains.density_kg_m3 * np.pi * dia**2 / 4 * L)

@@ -57,6 +57,12 @@ INVALID = [
     ({"geometry.length_m": float("nan")}, "[geometry] length_m", "finite"),
     ({"geometry.initial_slope_deg": 60.0}, "[geometry] initial_slope_deg", "[-30, 45]"),
     ({"geometry.initial_slope_deg": 10.0, "lid": {"mass_kg": 0.02}}, "[geometry] initial_slope_deg", "with a lid"),
+    ({"model.kind": "cylinders", "grains.length_m": 0.012}, "[grains] length_m", "[0.5, 2] grain diameters"),
+    ({"model.kind": "cylinders", "model.plate_gap": 1.5}, "[model] plate_gap", "tilt out of the layer"),
+    ({"model.kind": "cylinders", "numerics.np": 2}, "[numerics] np", "must be 1 for cylinders"),
+    ({"model.kind": "cylinders", "lid": {"mass_kg": 0.02}}, "[lid] mass_kg", "not available with cylinders"),
+    ({"model.kind": "cylinders", "model.end_spheres": 1}, "[model] end_spheres", "[2, 12]"),
+    ({"model.end_spheres": 4}, "[model] end_spheres", "kind = cylinders only"),
 ]
 
 
@@ -97,6 +103,15 @@ def test_every_invalid_case_has_its_own_message():
             scene_from_dict(_with(overrides))
         messages.add(str(err.value))
     assert len(messages) == len(INVALID)
+
+
+def test_cylinders_accept_a_length_other_than_the_diameter_and_fit_the_gap_to_it():
+    scene = scene_from_dict(_with({"model.kind": "cylinders", "grains.length_m": 0.006, "model.end_spheres": 4}))
+    d = derive(scene)
+    assert d.thickness_m == 0.006 and d.plate_y_m == pytest.approx(1.05 * 0.006 / 2)
+    assert d.spheres_per_grain == 1 + 2 * 4  # L <= 1.5 d_min: one core sphere on the axis
+    longer = derive(scene_from_dict(_with({"model.kind": "cylinders", "grains.length_m": 0.008})))
+    assert longer.spheres_per_grain == 3 + 2 * 3  # a chain of three, at most c/2 apart
 
 
 def test_all_problems_of_a_scene_are_listed_at_once():
