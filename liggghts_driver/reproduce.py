@@ -19,9 +19,9 @@ from .study import DEFAULT_ROOT, Study, load_study, read_manifest, run_study
 
 SCALES = ("small", "paper")
 # A run restarted from another run's settled pile (the study's packing cache) starts without the
-# contacts' tangential history; in docs/speed-vs-error.md such runs came out ~3 run-to-run SDs
-# flatter after 4 cycles than runs that settled their own pile. Ensembles compared with each
-# other here must not differ by that, so the reproduction never reuses a packing.
+# contacts' tangential history. A test with 4 seeds resolved no effect of it (docs/speed-vs-error.md),
+# but ensembles compared here should not differ by how their piles were made: every run settles
+# its own pile, for about 3% more steps.
 PACKING_CACHE = False
 STUDY_DIR = Path(__file__).resolve().parent.parent / "runs" / "reproduce"
 
