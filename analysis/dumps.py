@@ -25,7 +25,7 @@ import io
 import re
 import struct
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, Iterator, Sequence
 
@@ -65,6 +65,9 @@ class Frame:
     box: (3, 2) array, lo and hi per axis in m (for a triclinic box, the bounds LIGGGHTS writes).
     boundary: LIGGGHTS' two-letter code per axis, e.g. ("ff", "ff", "ff").
     tilt: xy, xz, yz of a triclinic box, else None.
+    table: every column as float64, side by side in the order of `columns`, when the frame
+        has such an array at no cost (a binary dump's values, already in id order); it only
+        makes `vectors` faster.
     """
 
     step: int
@@ -72,6 +75,7 @@ class Frame:
     columns: dict[str, np.ndarray]
     boundary: tuple[str, str, str] = ("ff", "ff", "ff")
     tilt: np.ndarray | None = None
+    table: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def natoms(self) -> int:
@@ -79,6 +83,14 @@ class Frame:
 
     def vectors(self, *names: str) -> np.ndarray:
         """Columns side by side in a new (natoms, len(names)) float64 array, e.g. x, y, z."""
+        order = tuple(self.columns)
+        if self.table is not None and names[0] in order:
+            first = order.index(names[0])
+            if order[first:first + len(names)] == names:
+                # adjacent columns: each row's run of values copied as one item (numpy
+                # copies a strided (natoms, 3) block value by value, slower than by columns)
+                run = self.table[:, first:first + len(names)]
+                return run.view(f"V{run.itemsize * len(names)}").copy().view(np.float64)
         out = np.empty((self.natoms, len(names)))
         for k, name in enumerate(names):
             out[:, k] = self.columns[name]
@@ -488,8 +500,9 @@ def iter_binary_frames(path: str | Path, columns: Sequence[str] | None = None,
                     for j, n in enumerate(names)}
             boundary = tuple(BOUNDARY_CODES[flags[2 * k]] + BOUNDARY_CODES[flags[2 * k + 1]]
                              for k in range(3))
-            yield Frame(step, np.array(box).reshape(3, 2), _sort_by_id(path, step, cols),
-                        boundary, tilt)
+            ordered = _sort_by_id(path, step, cols)
+            yield Frame(step, np.array(box).reshape(3, 2), ordered, boundary, tilt,
+                        table if ordered is cols else None)
 
 
 def _binary_names(path: Path, columns: Sequence[str] | None, size_one: int) -> tuple[str, ...]:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import getpass
 import json
+import operator
 import os
 import shutil
 import zlib
@@ -60,7 +61,7 @@ UNITS = {"velocity": "m s-1", "force": "N", "angular_velocity": "rad s-1", "radi
 DEFLATE_LEVEL = 1  # of chunks compressed while writing: 3-4x faster than 4, ~10% larger
 SCALAR_CHUNK_BYTES = 256 << 10  # per-grain scalars (id, species, radius): frames per chunk
 _MAX_BLOCK = 64
-_GROW = 64  # frames added to the datasets' extent at a time
+_GROW = 64  # frames added to a full dataset's extent: this many, or as many as it holds
 LIBVER = ("v110", "latest")  # HDF5 >= 1.10 readers; its chunk index takes appends in O(1)
 
 
@@ -328,7 +329,9 @@ class _Element:
     """One per-frame dataset, written around HDF5's chunk cache: whole chunks go in with
     direct writes, compressed here, and a chunk equal to the previous one reuses its
     compressed bytes (ids, types and radii rarely change). Vectors have one frame per chunk;
-    scalars `block` frames per chunk, so that a constant column costs almost nothing."""
+    scalars `block` frames per chunk, so that a constant column costs almost nothing: a row
+    equal to the one before it is kept as that same bytes object, so a chunk made of the
+    previous chunk's rows is known unchanged without joining or comparing its bytes."""
 
     def __init__(self, ds: h5py.Dataset):
         self.ds = ds
@@ -342,6 +345,7 @@ class _Element:
         self.zeros = (0,) * len(self.item_shape)
         self._last: tuple[bytes, bytes] | None = None  # last chunk, raw and compressed
         self._rows: list[bytes] = []  # frames of the chunk being filled
+        self._written: list[bytes] = []  # frames of the last chunk written
         stored = ds.shape[0]
         if self.block > 1 and stored % self.block:  # appending into a partly filled chunk
             self._rows = [row.tobytes() for row in ds[stored - stored % self.block:stored]]
@@ -361,7 +365,7 @@ class _Element:
 
     def put(self, k: int, values: np.ndarray) -> None:
         if k >= self.capacity:
-            self.capacity = k + _GROW
+            self.capacity = k + max(_GROW, k)  # O(log n) resizes, trimmed in `close`
             self.ds.resize(self.capacity, axis=0)
         if values.shape != self.item_shape:
             raise ValueError(f"{self.ds.name}: a frame of shape {values.shape}, "
@@ -374,7 +378,9 @@ class _Element:
         j = k % self.block
         if j == 0:
             self._rows = []
-        self._rows.append(values.astype(self.dtype, copy=False).tobytes())
+        row = values.astype(self.dtype, copy=False).tobytes()
+        before = self._rows[-1] if self._rows else self._written[-1] if self._written else None
+        self._rows.append(before if row == before else row)
         if j == self.block - 1:
             self._write_block(k - j)
 
@@ -384,9 +390,14 @@ class _Element:
             self._write_block(n - n % self.block)
 
     def _write_block(self, first: int) -> None:
-        fill = np.full(self.item_shape, self.fill, self.dtype).tobytes()
-        raw = b"".join(self._rows) + fill * (self.block - len(self._rows))
-        self.ds.id.write_direct_chunk((first, *self.zeros), self._compress(raw))
+        rows, written = self._rows, self._written
+        if len(rows) == len(written) == self.block and all(map(operator.is_, rows, written)):
+            chunk = self._last[1]  # the previous chunk's rows again
+        else:
+            fill = np.full(self.item_shape, self.fill, self.dtype).tobytes()
+            chunk = self._compress(b"".join(rows) + fill * (self.block - len(rows)))
+        self.ds.id.write_direct_chunk((first, *self.zeros), chunk)
+        self._written = rows
 
     def _compress(self, data) -> bytes:
         """HDF5's shuffle then deflate filters, applied here."""

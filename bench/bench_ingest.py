@@ -127,6 +127,7 @@ def main(argv=None) -> int:
     if args.child:
         child(*args.child)
         return 0
+    args.load_at_start = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(dir=args.workdir) as tmp:
         folder = args.workdir or Path(tmp)
         t0 = time.perf_counter()
@@ -155,7 +156,8 @@ def report(results, text_bytes, binary_bytes, h5_bytes, args) -> str:
              f"binary {binary_bytes / 1e6:.0f} MB, HDF5 {h5_bytes / 1e6:.0f} MB; median of "
              f"{args.repeat}; {os.cpu_count()} cores "
              f"({platform.processor() or platform.machine()}), "
-             f"load average {os.getloadavg()[0]:.1f}",
+             f"load average {args.load_at_start:.1f} at the start, "
+             f"{os.getloadavg()[0]:.1f} at the end",
              "", "| method | median s | MB/s | CPU s | peak RSS MB (after imports) |",
              "|---|---:|---:|---:|---:|"]
     for m in results:

@@ -240,6 +240,22 @@ def test_binary_columns_come_from_the_caller(tmp_path):
         list(dumps.iter_frames(tmp_path / "d.bin"))
 
 
+def test_binary_frames_gather_vectors_as_their_columns(tmp_path):
+    frames = [make_frame(0, n=31, shuffle=False), make_frame(1, n=31)]  # in id order or not
+    write_binary(tmp_path / "d.bin", frames)
+    got = list(dumps.iter_frames(tmp_path / "d.bin"))
+    assert got[0].table is not None and got[1].table is None  # sorted: no longer the file's
+    for frame in got:
+        for names in (("x", "y", "z"), ("vx", "vy", "vz"), ("x", "z"), ("radius",),
+                      ("type", "x")):
+            vectors = frame.vectors(*names)
+            assert vectors.dtype == np.float64 and vectors.flags.c_contiguous
+            np.testing.assert_array_equal(
+                vectors, np.column_stack([frame.columns[n] for n in names]))
+        with pytest.raises(KeyError):
+            frame.vectors("fx", "fy", "fz")
+
+
 def test_truncated_last_binary_frame_is_reported_and_skipped(tmp_path):
     frames = [make_frame(s) for s in (0, 1, 2)]
     write_binary(tmp_path / "d.bin", frames, nchunk=2)

@@ -195,6 +195,54 @@ def test_grains_missing_from_a_frame_are_nan_with_id_minus_one(tmp_path):
     assert len(run.frames) == 19
 
 
+def scalar_pattern_frames(pattern, n=8):
+    """One frame per letter: radius a, b or a with a NaN; type from the next letter on."""
+    base = make_frame(0, n=n, shuffle=False)
+    radius = {"a": base.columns["radius"], "b": base.columns["radius"] * 2,
+              "n": np.where(np.arange(n) == 3, np.nan, base.columns["radius"])}
+    frames = []
+    for k, letter in enumerate(pattern):
+        columns = dict(base.columns, radius=radius[letter].copy(),
+                       type=np.full(n, 1 + (pattern[(k + 1) % len(pattern)] == "a")))
+        frames.append(Frame(10 * k, base.box, columns))
+    return frames
+
+
+def test_per_grain_scalars_read_back_exactly_when_chunks_repeat_or_change(tmp_path,
+                                                                          monkeypatch):
+    # 3 frames per scalar chunk; rows constant over chunks, changing inside one and at its
+    # edges, NaN rows repeated, a partly filled last chunk
+    monkeypatch.setattr("analysis.h5md.SCALAR_CHUNK_BYTES", 3 * 8 * 8)
+    frames = scalar_pattern_frames("aab" "bbb" "bbb" "abb" "bbb" "nnn" "nnb" "bb")
+    with H5MDWriter(tmp_path / "s.h5", timestep_s=DT) as writer:
+        for frame in frames:
+            writer.add_frame(frame)
+    got = trajectory_arrays(tmp_path / "s.h5")
+    with h5py.File(tmp_path / "s.h5", "r") as f:
+        assert f["particles/trajectory/radius/value"].chunks == (3, 8)
+    np.testing.assert_array_equal(got["radius"], [f.columns["radius"] for f in frames])
+    np.testing.assert_array_equal(got["species"], [f.columns["type"] for f in frames])
+    np.testing.assert_array_equal(got["id"], np.tile(np.arange(1, 9), (len(frames), 1)))
+
+
+def test_appending_into_a_partly_filled_scalar_chunk_gives_the_file_written_at_once(
+        tmp_path, monkeypatch):
+    monkeypatch.setattr("analysis.h5md.SCALAR_CHUNK_BYTES", 3 * 8 * 8)
+    frames = scalar_pattern_frames("aab" "bbb" "b" "bb" "bbb" "aa")
+    with H5MDWriter(tmp_path / "once.h5", timestep_s=DT) as writer:
+        for frame in frames:
+            writer.add_frame(frame)
+    with H5MDWriter(tmp_path / "parts.h5", timestep_s=DT) as writer:
+        for frame in frames[:7]:
+            writer.add_frame(frame)
+    with H5MDWriter(tmp_path / "parts.h5", append=True) as writer:
+        for frame in frames[7:]:
+            writer.add_frame(frame)
+    once, parts = trajectory_arrays(tmp_path / "once.h5"), trajectory_arrays(tmp_path / "parts.h5")
+    for key in once:
+        np.testing.assert_array_equal(parts[key], once[key], err_msg=key)
+
+
 def test_compressed_trajectory_reads_back_the_same(tmp_path):
     frames = [make_frame(s, n=30) for s in (0, 1)]
     write_binary(tmp_path / "d.bin", frames)
