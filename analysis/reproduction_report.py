@@ -26,6 +26,7 @@ from analysis.theory_cli import predict
 FIGURES = ("starts.png", "hardening.png", "speed_maps.png", "tracks.png", "push_pull.png",
            "scaling.png", "regions.png")
 SUMMARY_MARK = "<!-- summary -->"
+DRIFT_SHARE = 0.3  # |mean u| / speed above which a stroke's mean flow is a creep, not a steady roll
 
 
 @dataclass
@@ -268,21 +269,29 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
     sweep = ctx.sweep
     if sweep["amplitude_m"].nunique() < 2:
         return
-    sw = sweep.groupby("amplitude_m")[["speed", "roll_flux", "D_xx"]].agg(["mean", "sem", "count"])
+    sw = sweep.groupby("amplitude_m")[["speed", "roll_flux", "D_xx", "drift_u"]].agg(["mean", "sem", "count"])
     sw.columns = [a if b == "mean" else f"{a}_{b}" for a, b in sw.columns]
     sw = sw.rename(columns={"speed_count": "n"}).reset_index()
+    sw["drift_share"] = sw["drift_u"].abs() / sw["speed"]
+    creeping = sw.loc[sw["drift_share"] > DRIFT_SHARE, "amplitude_m"].tolist()
     fits = {q: power_law(sweep["amplitude_m"], sweep[q]) for q in ("speed", "roll_flux")}
     d_fit = power_law(sweep["speed"], sweep["D_xx"])
     doc.figure(rf.scaling_figure(sw, fits, sweep, d_fit), "scaling.png",
                "Convection speed and roll flux against stroke (ensemble mean +/- SE), and the "
                "diffusion coefficient against the convection speed, one point per run (steady windows)", sweep)
     h0 = float(sweep["h0_nominal_m"].iloc[0])
-    doc.table(["x0 (mm)", "x0/h0", "runs", "speed (mm/cycle)", "speed / x0", "roll flux (mm^2/cycle)",
-               "D_xx (mm^2/cycle)"],
+    doc.table(["x0 (mm)", "x0/h0", "runs", "speed (mm/cycle)", "speed / x0", "|drift u| / speed",
+               "roll flux (mm^2/cycle)", "D_xx (mm^2/cycle)"],
               [[f"{r.amplitude_m * 1e3:g}", f"{r.amplitude_m / h0:.3f}", int(r.n),
                 f"{r.speed * 1e3:.3g} +/- {r.speed_sem * 1e3:.2g}", f"{r.speed / r.amplitude_m:.3g}",
-                f"{r.roll_flux * 1e6:.3g} +/- {r.roll_flux_sem * 1e6:.2g}",
+                f"{r.drift_share:.2f}", f"{r.roll_flux * 1e6:.3g} +/- {r.roll_flux_sem * 1e6:.2g}",
                 f"{r.D_xx * 1e6:.3g} +/- {r.D_xx_sem * 1e6:.2g}"] for r in sw.itertuples()])
+    if creeping:
+        doc.p(f"At x0 = {', '.join(f'{a * 1e3:g}' for a in creeping)} mm the mean flow of the steady window "
+              f"is mostly a drift of the whole pile (|drift u| above {DRIFT_SHARE:g} of the speed): the "
+              "pile still creeps, so these strokes have not reached a steady roll in this many cycles "
+              "and their speeds are upper bounds on the convection. The exponents below are given "
+              "over all strokes and, where at least two remain, over the strokes with a steady roll.")
     answers = []
     for q, name in (("speed", "convection speed"), ("roll_flux", "roll flux")):
         fit = fits[q]
@@ -291,8 +300,17 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
               f"{fit['exponent_err']:.2f}; between neighbouring strokes the exponent is "
               + ", ".join(f"{r.exponent:.2f} +/- {r.exponent_err:.2f} ({r.x_from * 1e3:g} to {r.x_to * 1e3:g} mm)"
                           for r in loc.itertuples()) + ".")
-        answers.append(f"{name} ~ x0^{fit['exponent']:.2f} +/- {fit['exponent_err']:.2f} "
-                       f"({_verdict(fit['exponent'], fit['exponent_err'], (1, 2))})")
+        text = (f"{name} ~ x0^{fit['exponent']:.2f} +/- {fit['exponent_err']:.2f} "
+                f"({_verdict(fit['exponent'], fit['exponent_err'], (1, 2))})")
+        steady = sweep[~sweep["amplitude_m"].isin(creeping)]
+        if creeping and steady["amplitude_m"].nunique() >= 2:
+            sfit = power_law(steady["amplitude_m"], steady[q])
+            line = (f"x0^{sfit['exponent']:.2f} +/- {sfit['exponent_err']:.2f} over the strokes with a "
+                    f"steady roll ({', '.join(f'{a * 1e3:g}' for a in sorted(steady['amplitude_m'].unique()))} mm; "
+                    f"{_verdict(sfit['exponent'], sfit['exponent_err'], (1, 2))})")
+            doc.p(f"{name.capitalize()}: {line}.")
+            text += f", {line}"
+        answers.append(text)
     doc.p("The paper predicts an exponent of 2 at small strokes (the shear band does not move to "
           "first order in x0) and 1 at large ones. The roll flux is the largest value of the stream "
           "function, the grain area carried round the roll per cycle (the paper's j).")
@@ -300,6 +318,9 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
           f"{d_fit['exponent_err']:.2f} ({d_fit['points']} runs; D is the MSD slope of the "
           "displacements about the local mean flow, `analysis.diffusion`). An exponent of 1 means a "
           "Peclet number v D_grain / D independent of the stroke.")
+    if creeping:
+        answers.append(f"strokes of {', '.join(f'{a * 1e3:g}' for a in creeping)} mm still creep after "
+                       f"{int(sweep['n_cycles'].min())} cycles")
     doc.finding(f"Scaling with the stroke ({sw['amplitude_m'].min() * 1e3:g} to "
                 f"{sw['amplitude_m'].max() * 1e3:g} mm, x0/h0 = {sw['amplitude_m'].min() / h0:.3f} to "
                 f"{sw['amplitude_m'].max() / h0:.3f}): " + "; ".join(answers)
@@ -336,8 +357,10 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
         return
     test = stats.ttest_ind(b, a, equal_var=False)
     t = high["theory"]
-    domain = ("outside the domain of the cyclic solution" if t and t["cyclic_reason"]
-              else "which still has a cyclic solution")
+    edge = 2 * high["phi"] + high["phi_w"]
+    domain = (f"2 phi + phi_w = {edge:.0f} deg, " + ("outside the domain of the cyclic solution"
+                                                    if t and t["cyclic_reason"] else
+                                                    f"{90 - edge:.0f} deg inside the domain of the cyclic solution"))
     text = (f"Bulk share at phi = {high['phi']:.1f} +/- {high['phi_err']:.1f} deg, phi_w = "
             f"{high['phi_w']:g} deg ({domain}): {_pm(b)}, against {_pm(a)} at phi = "
             f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
