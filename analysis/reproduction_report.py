@@ -46,12 +46,12 @@ class Measured:
 
 
 def write_report(m: Measured, path: Path) -> None:
-    """Write the figures into <path's folder>/figures/reproduction/ and the Markdown at `path`,
+    """Write the figures into <path's folder>/figures/<path's stem>/ and the Markdown at `path`,
     each to a temporary name, then renamed."""
     if m.runs.empty:
         raise ValueError(f"study {m.study_name}: no finished run to report on ({len(m.missing)} missing)")
     path = Path(path)
-    doc = Doc(m, path.parent / "figures" / "reproduction", path.parent)
+    doc = Doc(m, path.parent / "figures" / path.stem, path.parent)
     ctx = Context.of(m)
     doc.h1(f"Reproduction of Evesque (2005) by simulation: study `{m.study_name}`")
     doc.p(f"Written by `embankment reproduce` from the study file `{m.study_file}` ({len(m.runs)} "
@@ -125,7 +125,7 @@ def forces_section(doc: "Doc", ctx: Context) -> None:
     rows = []
     for _, mat in sorted(ctx.materials.items(), reverse=True):
         t, g = mat["theory"], mat["runs"]
-        rows.append([mat["setting"], f"{mat['phi']:.1f} +/- {mat['phi_err']:.1f}", f"{mat['phi_w']:g}",
+        rows.append([mat["setting"], _angle(mat), f"{mat['phi_w']:g}",
                      _pm(g["calib_P_passive_rel"]), _num(t, "P_passive", 2),
                      _pm(g["calib_P_active_rel"]), _num(t, "P_active", 2),
                      _pm(g["alpha_push_first_deg"]), _num(t, "alpha_passive_deg", 1),
@@ -146,7 +146,7 @@ def forces_section(doc: "Doc", ctx: Context) -> None:
         doc.finding(f"Forces at a flat surface ({base['setting']}): P_passive "
                     f"{_pm(g['calib_P_passive_rel'])} against Coulomb's {t['P_passive']:.2f}, P_active "
                     f"{_pm(g['calib_P_active_rel'])} against {t['P_active']:.2f}, for the calibrated "
-                    f"phi = {base['phi']:.1f} +/- {base['phi_err']:.1f} deg (phi_w = {base['phi_w']:g} deg); "
+                    f"phi = {_angle(base)} deg (phi_w = {base['phi_w']:g} deg); "
                     f"first-push failure angle {_pm(g['alpha_push_first_deg'])} deg against "
                     f"{t['alpha_passive_deg']:.1f}, first pull {_pm(g['alpha_pull_first_deg'])} against "
                     f"{t['alpha_active_deg']:.1f}.")
@@ -301,7 +301,9 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
               + ", ".join(f"{r.exponent:.2f} +/- {r.exponent_err:.2f} ({r.x_from * 1e3:g} to {r.x_to * 1e3:g} mm)"
                           for r in loc.itertuples()) + ".")
         text = (f"{name} ~ x0^{fit['exponent']:.2f} +/- {fit['exponent_err']:.2f} "
-                f"({_verdict(fit['exponent'], fit['exponent_err'], (1, 2))})")
+                f"({_verdict(fit['exponent'], fit['exponent_err'], (1, 2))})"
+                if np.isfinite(fit["exponent_err"]) else
+                f"{name}: too few runs for an exponent with an error ({fit['points']} points)")
         steady = sweep[~sweep["amplitude_m"].isin(creeping)]
         if creeping and steady["amplitude_m"].nunique() >= 2:
             sfit = power_law(steady["amplitude_m"], steady[q])
@@ -324,8 +326,9 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
     doc.finding(f"Scaling with the stroke ({sw['amplitude_m'].min() * 1e3:g} to "
                 f"{sw['amplitude_m'].max() * 1e3:g} mm, x0/h0 = {sw['amplitude_m'].min() / h0:.3f} to "
                 f"{sw['amplitude_m'].max() / h0:.3f}): " + "; ".join(answers)
-                + f". Diffusion against convection: D_xx ~ speed^{d_fit['exponent']:.2f} +/- "
-                f"{d_fit['exponent_err']:.2f} ({_verdict(d_fit['exponent'], d_fit['exponent_err'], (1, 2))}).")
+                + (f". Diffusion against convection: D_xx ~ speed^{d_fit['exponent']:.2f} +/- "
+                   f"{d_fit['exponent_err']:.2f} ({_verdict(d_fit['exponent'], d_fit['exponent_err'], (1, 2))})."
+                   if np.isfinite(d_fit["exponent_err"]) else "."))
 
 
 def localisation_section(doc: "Doc", ctx: Context) -> None:
@@ -361,7 +364,7 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
     domain = (f"2 phi + phi_w = {edge:.0f} deg, " + ("outside the domain of the cyclic solution"
                                                     if t and t["cyclic_reason"] else
                                                     f"{90 - edge:.0f} deg inside the domain of the cyclic solution"))
-    text = (f"Bulk share at phi = {high['phi']:.1f} +/- {high['phi_err']:.1f} deg, phi_w = "
+    text = (f"Bulk share at phi = {_angle(high)} deg, phi_w = "
             f"{high['phi_w']:g} deg ({domain}): {_pm(b)}, against {_pm(a)} at phi = "
             f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
             f"{len(b)} and {len(a)} runs).")
@@ -402,6 +405,12 @@ def _pm(values) -> str:
     if len(v) == 1:
         return f"{v.iloc[0]:.3g}"
     return f"{v.mean():.3g} +/- {_sem(v):.2g}"
+
+
+def _angle(mat) -> str:
+    """A calibrated phi with its SE, or alone (one run)."""
+    err = mat["phi_err"]
+    return f"{mat['phi']:.1f} +/- {err:.1f}" if np.isfinite(err) else f"{mat['phi']:.1f} (one run)"
 
 
 def _num(d, key, digits) -> str:

@@ -25,7 +25,7 @@ def configure(p) -> None:
                             "paper: the paper's geometry, sized for a cluster")
     which.add_argument("--study", type=Path, help="a reproduction study file of your own instead")
     p.add_argument("--report", type=Path, default=Path("docs/reproduction.md"),
-                   help="the Markdown report; figures go to figures/reproduction/ beside it "
+                   help="the Markdown report; figures go to figures/<report name>/ beside it "
                         "(default: docs/reproduction.md)")
     p.add_argument("--no-run", action="store_true", help="only measure finished runs and write the report")
     add_cluster_arguments(p)
