@@ -81,7 +81,8 @@ def _label(r) -> str:
     if r.lid_kg:
         parts.append(f"lid {r.lid_kg * 1e3:g} g")
     if not r.base_material:
-        parts.append(f"rolling {r.rolling_friction:g}, wall friction {r.wall_friction_deg:g} deg")
+        parts.append(f"contact friction {r.friction_deg:g} deg, rolling {r.rolling_friction:g}, "
+                     f"wall friction {r.wall_friction_deg:g} deg")
     return ", ".join(parts)
 
 
