@@ -269,7 +269,8 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
     sweep = ctx.sweep
     if sweep["amplitude_m"].nunique() < 2:
         return
-    sw = sweep.groupby("amplitude_m")[["speed", "roll_flux", "D_xx", "drift_u"]].agg(["mean", "sem", "count"])
+    sw = sweep.groupby("amplitude_m")[["speed", "roll_flux", "D_xx", "drift_u", "beta_steady_deg",
+                                       "calib_phi_from_ratio_deg"]].agg(["mean", "sem", "count"])
     sw.columns = [a if b == "mean" else f"{a}_{b}" for a, b in sw.columns]
     sw = sw.rename(columns={"speed_count": "n"}).reset_index()
     sw["drift_share"] = sw["drift_u"].abs() / sw["speed"]
@@ -281,11 +282,18 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
                "diffusion coefficient against the convection speed, one point per run (steady windows)", sweep)
     h0 = float(sweep["h0_nominal_m"].iloc[0])
     doc.table(["x0 (mm)", "x0/h0", "runs", "speed (mm/cycle)", "speed / x0", "|drift u| / speed",
-               "roll flux (mm^2/cycle)", "D_xx (mm^2/cycle)"],
+               "roll flux (mm^2/cycle)", "D_xx (mm^2/cycle)", "steady beta (deg)", "phi from cycle 0 (deg)"],
               [[f"{r.amplitude_m * 1e3:g}", f"{r.amplitude_m / h0:.3f}", int(r.n),
                 f"{r.speed * 1e3:.3g} +/- {r.speed_sem * 1e3:.2g}", f"{r.speed / r.amplitude_m:.3g}",
                 f"{r.drift_share:.2f}", f"{r.roll_flux * 1e6:.3g} +/- {r.roll_flux_sem * 1e6:.2g}",
-                f"{r.D_xx * 1e6:.3g} +/- {r.D_xx_sem * 1e6:.2g}"] for r in sw.itertuples()])
+                f"{r.D_xx * 1e6:.3g} +/- {r.D_xx_sem * 1e6:.2g}",
+                f"{r.beta_steady_deg:.1f} +/- {r.beta_steady_deg_sem:.1f}",
+                f"{r.calib_phi_from_ratio_deg:.1f} +/- {r.calib_phi_from_ratio_deg_sem:.1f}"] for r in sw.itertuples()])
+    doc.p("The last two columns: the slope of the steady window, and phi from the first push and "
+          "pull of each stroke. A small stroke's first push does not reach full passive failure, "
+          "so its force ratio gives a smaller phi: the calibration of section 1 uses the largest "
+          "stroke. The steady slope is measured over the steady window whether or not the slope "
+          "has stopped rising: compare strokes over runs of the same length.")
     if creeping:
         doc.p(f"At x0 = {', '.join(f'{a * 1e3:g}' for a in creeping)} mm the mean flow of the steady window "
               f"is mostly a drift of the whole pile (|drift u| above {DRIFT_SHARE:g} of the speed): the "
