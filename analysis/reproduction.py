@@ -10,7 +10,6 @@ frames alone. The first cycle of a run started flat gives the macroscopic angles
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 
 import numpy as np
@@ -129,7 +128,7 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
         "speed": float(np.nanmean(cell_speed(steady.field))),
         "speed_raw": mean_speed(steady.field),
         "divergence_ratio": steady.metrics.get("divergence_ratio"),
-        "roll_flux": roll_fluxes(steady.psi)[0], "counter_flux": roll_fluxes(steady.psi)[1],
+        **dict(zip(("roll_flux", "counter_flux"), roll_fluxes(steady.psi))),
         "wall_s": manifest.get("wall_s"), "particle_steps_per_s": manifest.get("particle_steps_per_s"),
         "n_grains": int(run.n_grains),
     }
@@ -158,21 +157,6 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
     except (ValueError, KeyError, RuntimeError):
         pass  # no first cycle to calibrate from (a pile with a lid or a sloped start still gives one)
     return row, per_cycle, {"full": full, "steady": steady}
-
-
-def setting_of(overrides: dict) -> str:
-    """Name of the ensemble a run belongs to: its overrides without the seed."""
-    rest = {k: v for k, v in overrides.items() if k != "model.seed"}
-    return json.dumps(rest, sort_keys=True)
-
-
-def ensemble(table: pd.DataFrame, by: str = "setting") -> pd.DataFrame:
-    """Mean, standard deviation, standard error and count of every numeric column per group."""
-    numeric = table.select_dtypes("number")
-    g = numeric.groupby(table[by], sort=False)
-    mean, sd, n = g.mean(), g.std(ddof=1), g.count()
-    out = pd.concat({"mean": mean, "sd": sd, "sem": sd / np.sqrt(n), "n": n}, axis=1)
-    return out
 
 
 def power_law(x, y) -> dict:

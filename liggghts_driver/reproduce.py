@@ -61,8 +61,7 @@ def roles(study: Study) -> pd.DataFrame:
                      "wall_friction_deg": s.material.wall_friction_deg,
                      "rolling_friction": s.material.rolling_friction,
                      "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
-                     "model": _model_text(s),
-                     "particle_steps_estimate": _estimate(s)})
+                     **_model(s)})
     table = pd.DataFrame(rows)
     base = Counter(table["material"]).most_common(1)[0][0]
     table["base_material"] = [m == base for m in table["material"]]
@@ -86,18 +85,14 @@ def _label(r) -> str:
     return ", ".join(parts)
 
 
-def _model_text(scene) -> str:
+def _model(scene) -> dict:
+    """The model and numerics of a scene as text, and its estimated particle-steps."""
     from .derived import derive
 
     d = derive(scene)
-    return (f"{scene.model.kind}, E = {scene.material.youngs_modulus_pa:.2g} Pa, "
-            f"dt = {d.rayleigh_fraction:.2f} t_Rayleigh, T = {scene.bulldozer.period_s:g} s")
-
-
-def _estimate(scene) -> float:
-    from .derived import derive
-
-    return derive(scene).particle_steps_estimate
+    return {"model": f"{scene.model.kind}, E = {scene.material.youngs_modulus_pa:.2g} Pa, "
+                     f"dt = {d.rayleigh_fraction:.2f} t_Rayleigh, T = {scene.bulldozer.period_s:g} s",
+            "particle_steps_estimate": d.particle_steps_estimate}
 
 
 def collect(study: Study, root=DEFAULT_ROOT):
