@@ -418,7 +418,7 @@ def _pm(values) -> str:
 def _angle(mat) -> str:
     """A calibrated phi with its SE, or alone (one run)."""
     err = mat["phi_err"]
-    return f"{mat['phi']:.1f} +/- {err:.1f}" if np.isfinite(err) else f"{mat['phi']:.1f} (one run)"
+    return f"{mat['phi']:.1f} +/- {err:.2g}" if np.isfinite(err) else f"{mat['phi']:.1f} (one run)"
 
 
 def _num(d, key, digits) -> str:
