@@ -20,6 +20,7 @@ from analysis import calibration, coulomb
 from analysis.convection import mean_speed
 from analysis.loaders import Run, load
 from analysis.summary import LAYER_DIAMETERS, compute
+from analysis.transient import slope_per_cycle
 
 STEADY_FRACTION = 0.5
 MIN_STEADY_CYCLES = 3
@@ -112,8 +113,7 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
     full = compute(run)
     c0 = steady_window(full.n_cycles)
     steady = compute(from_cycle(run, c0))
-    surf = full.surface[full.surface["phase_rad"] == 0].set_index("cycle")
-    per_cycle = pd.DataFrame({"beta_deg": surf["beta_deg"]})
+    per_cycle = slope_per_cycle(full.surface).to_frame()
     if full.force is not None:
         f = full.force[full.force["complete"]]
         per_cycle = per_cycle.join(f[["P_max_N", "P_max_rel", "P_min_rel"]], how="outer")
@@ -155,7 +155,7 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
         cal = calibration.measure(run)
         row.update({f"calib_{k}": cal[k] for k in ("P_passive_rel", "P_active_rel", "phi_from_ratio_deg")})
     except (ValueError, KeyError, RuntimeError):
-        pass  # no first cycle to calibrate from (a pile with a lid or a sloped start still gives one)
+        pass  # the force series does not cover the first cycle: no calib_* numbers
     return row, per_cycle, {"full": full, "steady": steady}
 
 
