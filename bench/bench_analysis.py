@@ -6,7 +6,7 @@ Builds a synthetic run (a steady roll with Gaussian steps, a wedge sliding on ea
 then times convection field, stream function, half-cycle fields, diffusion, surface series,
 failure angles and wall force, and prints the median over the repetitions, stage by stage.
 Then the same run through its HDF5 file: written once (not timed), then read, analysed whole
-(`analysis.summary.compute`: everything above plus regions, tracks and bulk density) and
+(`analysis.compute.compute`: everything above plus regions, tracks and bulk density) and
 written back under /analysis.
 """
 
@@ -24,7 +24,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from analysis.convection import (  # noqa: E402
+from analysis.physics.convection import (  # noqa: E402
     cycle_displacements,
     default_bin_size,
     divergence_ratio,
@@ -33,19 +33,20 @@ from analysis.convection import (  # noqa: E402
     mean_field,
     stream_function,
 )
-from analysis.diffusion import (  # noqa: E402
+from analysis.physics.diffusion import (  # noqa: E402
     accumulated_paths,
     diffusion_coefficients,
     ensemble_msd,
     fluctuations,
     msd_per_grain,
 )
-from analysis.dumps import Frame  # noqa: E402
-from analysis.h5md import H5MDWriter  # noqa: E402
-from analysis.loaders import load  # noqa: E402
-from analysis.summary import compute, write_analysis  # noqa: E402
-from analysis.surface import failure_angles, surface_profiles, surface_slope  # noqa: E402
-from analysis.wallforce import force_per_cycle  # noqa: E402
+from analysis.io.dumps import Frame  # noqa: E402
+from analysis.io.h5md import H5MDWriter  # noqa: E402
+from analysis.io.h5md import load  # noqa: E402
+from analysis.compute import compute  # noqa: E402
+from analysis.io.store import write_analysis  # noqa: E402
+from analysis.physics.surface import failure_angles, surface_profiles, surface_slope  # noqa: E402
+from analysis.physics.wallforce import force_per_cycle  # noqa: E402
 
 RADIUS = 0.001               # m
 LENGTH, HEIGHT = 0.15, 0.06  # m
@@ -207,7 +208,7 @@ def main():
         positions, radius, _, force = run
         write_h5(path, positions, radius, force)
         times = time_stages(lambda: summary_stages(path), args.repeat)
-    report("through the HDF5 file (analysis.summary, no figures)", times)
+    report("through the HDF5 file (analysis.compute, no figures)", times)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 
     .venv/bin/python bench/bench_ingest.py [--grains 6000] [--frames 400] [--repeat 5]
 
-The dumps are synthetic but in LIGGGHTS' exact format (the writers in `analysis.dumps`
+The dumps are synthetic but in LIGGGHTS' exact format (the writers in `analysis.io.dumps`
 reproduce real LIGGGHTS files byte for byte, see tests/test_dumps.py): text with the decks'
 `dump_modify format` (%d for id and type, %.10e for the rest) and the native binary layout,
 columns id type x y z vx vy vz radius, sorted by id. Every measurement runs in its own process
@@ -37,7 +37,7 @@ METHODS = ("cat text", "cat binary", "pandas per frame (text)", "read text", "in
 
 def make_dumps(folder: Path, grains: int, frames: int) -> tuple[Path, Path]:
     """A settling pile: grains on a loose lattice drifting a little from frame to frame."""
-    from analysis.dumps import Frame, write_binary_frame, write_text_frame
+    from analysis.io.dumps import Frame, write_binary_frame, write_text_frame
 
     text, binary = folder / f"bench_{grains}x{frames}.dump", folder / f"bench_{grains}x{frames}.bin"
     if text.exists() and binary.exists():
@@ -83,8 +83,8 @@ def child(method: str, dump: str, out: str) -> None:
     """One measurement, in this process: prints seconds and peak RSS as JSON."""
     import warnings
 
-    from analysis.dumps import iter_frames
-    from analysis.ingest import ingest
+    from analysis.io.dumps import iter_frames
+    from analysis.io.ingest import ingest
 
     warnings.simplefilter("ignore")
     Path(out).unlink(missing_ok=True)  # replacing a file costs its unlink, not ingest's work

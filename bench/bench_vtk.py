@@ -1,5 +1,5 @@
 """VTK export speed: a run of 6000 grains x 400 frames written as a ParaView time series
-(`analysis.vtk.export_vtk`) against the ingest of the same run into HDF5 (`analysis.ingest`),
+(`analysis.views.vtk_export.export_vtk`) against the ingest of the same run into HDF5 (`analysis.io.ingest`),
 measured in the same run, plus the files' size.
 
     .venv/bin/python bench/bench_vtk.py [--grains 6000] [--frames 400] [--repeat 5] [--glyphs]
@@ -39,7 +39,7 @@ GLYPH_METHODS = ["export + glyphs, no compression", "export + glyphs, lz4"]
 
 def make_run(folder: Path, grains: int, frames: int) -> Path:
     """A pile on a loose lattice whose grains drift a little from frame to frame."""
-    from analysis.dumps import DEFAULT_COLUMNS, Frame, write_text_frame
+    from analysis.io.dumps import DEFAULT_COLUMNS, Frame, write_text_frame
 
     run = folder / f"bench_{grains}x{frames}"
     if (run / "manifest.json").exists():
@@ -87,9 +87,9 @@ def child(method: str, run_dir: str, h5: str, out: str) -> None:
     """One measurement, in this process: prints seconds and bytes written as JSON."""
     import warnings
 
-    from analysis.ingest import ingest
-    from analysis.loaders import load
-    from analysis.vtk import export_vtk
+    from analysis.io.ingest import ingest
+    from analysis.io.h5md import load
+    from analysis.views.vtk_export import export_vtk
 
     warnings.simplefilter("ignore")
     t0 = time.perf_counter()

@@ -1,7 +1,7 @@
 """Cycles to the steady state: run the study runs/studies/steady-state.toml (an ensemble of seeds
 per initial free-surface slope; finished runs are reused) and, per start, estimate the steady
 slope and peak push force with their uncertainties and the cycles it takes to reach them
-(analysis.transient.steady_state). Prints Markdown tables and writes docs/figures/steady-state.png.
+(analysis.physics.transient.steady_state). Prints Markdown tables and writes docs/figures/steady-state.png.
 
     .venv/bin/python bench/steady_state.py [--no-run] [--band-sd 1.0] [--smooth 3]
 """
@@ -20,9 +20,10 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from analysis import coulomb  # noqa: E402
-from analysis.summary import read_analysis  # noqa: E402
-from analysis.transient import (ensemble, ensemble_stats, fit_exponential,  # noqa: E402
+from analysis import read_analysis  # noqa: E402
+from analysis.physics.transient import (ensemble, ensemble_stats, fit_exponential,  # noqa: E402
                                 peak_force_per_cycle, slope_per_cycle, steady_state)
+from liggghts_driver.runfolder import hdf5_path  # noqa: E402
 from liggghts_driver.study import DEFAULT_ROOT, load_study, run_study, summary_table  # noqa: E402
 
 STUDY = Path("runs/studies/steady-state.toml")
@@ -40,7 +41,7 @@ OBSERVABLES = {
 
 
 def theory(study) -> tuple[float, coulomb.CyclicSolution]:
-    """beta_cyclic of analysis.coulomb for the base scene's macroscopic friction angles."""
+    """beta_cyclic of analysis.physics.coulomb for the base scene's macroscopic friction angles."""
     material = study.runs[0].scene.material
     phi_w = material.bulk_wall_friction_deg if material.bulk_wall_friction_deg is not None \
         else material.wall_friction_deg
@@ -67,7 +68,7 @@ def tables(study, root=DEFAULT_ROOT) -> tuple[dict, pd.DataFrame]:
     out: dict = {}
     for _, row in done.iterrows():
         seed = json.loads(row["overrides"])[SEED]
-        h5 = study.directory(root) / row["run_id"] / f"{row['run_id']}.h5"
+        h5 = hdf5_path(study.directory(root) / row["run_id"])
         analysis = read_analysis(h5)
         for name, (_, get) in OBSERVABLES.items():
             out.setdefault(row["start"], {}).setdefault(name, {})[f"seed={seed}"] = get(analysis)

@@ -10,23 +10,14 @@ import numpy as np
 from . import derived as dv
 from .derived import Derived, cylinder_layout, derive, next_prime
 from .errors import InvalidInput
+from .runfolder import FILL_FILE, FORCE_FILE, PACKING_FILE, SETTLED_FILE, WALL_STL, force_columns, strobe_file
 from .scene import Scene
 
 TEMPLATE = "bulldozer.in.j2"
-DECK_FILE = "in.deck"
-WALL_STL = "bulldozer.stl"
-FORCE_FILE = "wall_force.txt"
-FILL_FILE = "fill.data"
-SETTLED_FILE = "settled.data"
-PACKING_FILE = "packing.data"
 TRIANGLE_ORDER = 15  # odd harmonics kept in the triangle wave (1, 3, ..., 29)
 # cylinders: LIGGGHTS' timestep check rates the small rim spheres as free spheres; they move with
 # the body's mass, so its warning is raised from this fraction of their Rayleigh time instead of 0.25
 CYLINDER_CHECK_FRACTION = 0.5
-
-
-def strobe_file(scene: Scene) -> str:
-    return "strobe.bin" if scene.output.dump_format == "binary" else "strobe.dump"
 
 
 def _environment() -> jinja2.Environment:
@@ -130,7 +121,8 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> di
         "cos_slope": math.cos(math.radians(scene.geometry.initial_slope_deg)), "motion": motion_command(scene),
         "packing": packing, "packing_file": PACKING_FILE, "settled_file": SETTLED_FILE,
         "fill_file": FILL_FILE, "fill_count": d.lattice_nx * d.lattice_nz,
-        "wall_stl": WALL_STL, "strobe_file": strobe_file(scene), "force_file": FORCE_FILE,
+        "wall_stl": WALL_STL, "strobe_file": strobe_file(scene.output.dump_format), "force_file": FORCE_FILE,
+        "force_columns": force_columns(scene.lid is not None), "gravity_m_s2": dv.GRAVITY_M_S2,
         "dump_columns": columns,
         "dump_format_line": _dump_format(columns) if scene.output.dump_format == "text" else "",
     }

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-GRAVITY_M_S2 = 9.81
+from scipy.constants import g as GRAVITY_M_S2  # standard gravity, m/s^2: decks and analysis alike
 # Area fraction of a settled random packing of slightly polydisperse disks, used only to
 # estimate the grain count before the run; the real count is measured after settling.
 RANDOM_AREA_FRACTION = 0.83

@@ -12,6 +12,10 @@ class InvalidInput(EmbankmentError, ValueError):
     """Input rejected before anything runs (a scene, a study file, an option)."""
 
 
+class UsageError(InvalidInput):
+    """A command-line option or argument that cannot be used; the message names it."""
+
+
 class SceneError(InvalidInput):
     """An invalid scene: one or more (key, value, rule) problems, found before LIGGGHTS starts."""
 

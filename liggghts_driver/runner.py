@@ -1,8 +1,7 @@
 """Run a scene with Debian's LIGGGHTS: write_input -> execute -> read_results, in a run folder.
 
-A run folder holds everything of one run: the scene, the rendered deck and its inputs, the
-LIGGGHTS log and screen output, the stroboscopic dump, the wall-force series and
-`manifest.json`, the record of what ran, how it ended and what it cost.
+The run folder's files are named in `runfolder`; `manifest.json` is the record of what ran, how
+it ended and what it cost.
 """
 from __future__ import annotations
 
@@ -24,11 +23,10 @@ from . import deck
 from .derived import Derived, derive
 from .errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunInterrupted
 from .progress import LogWatcher
+from .runfolder import (DECK_FILE, FILL_FILE, FORCE_FILE, LOG_FILE, MANIFEST, PACKING_FILE, PID_FILE,
+                        SCENE_FILE, SCREEN_FILE, SETTLED_FILE, WALL_STL, atomic_path, output_files,
+                        read_manifest, strobe_file, write_json_atomic, write_text_atomic)
 
-MANIFEST = "manifest.json"
-SCENE_FILE = "scene.json"
-SCREEN_FILE = "screen.txt"
-LOG_FILE = "log.liggghts"
 OVERLAP_WARN = 0.01  # of the mean diameter
 INSTALL_HINT = ("install Debian's LIGGGHTS and Open MPI: "
                 "sudo apt-get install liggghts openmpi-bin (or run `make setup`)")
@@ -46,7 +44,7 @@ class Profile:
         if exe is None:
             raise LiggghtsNotFound(f"'{self.liggghts}' is not on PATH: {INSTALL_HINT}")
         # line-buffered stdout, or an `ERROR on proc N` line can be lost
-        cmd = ["stdbuf", "-oL", exe, "-in", deck.DECK_FILE, "-log", LOG_FILE]
+        cmd = ["stdbuf", "-oL", exe, "-in", DECK_FILE, "-log", LOG_FILE]
         if np > 1:
             mpi = shutil.which(self.mpirun)
             if mpi is None:
@@ -57,25 +55,6 @@ class Profile:
 
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
-    os.replace(tmp, path)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def read_manifest(directory: Path) -> dict | None:
-    try:
-        return json.loads((Path(directory) / MANIFEST).read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
 
 
 def scene_hash(scene) -> str:
@@ -91,12 +70,6 @@ def packing_key(scene) -> str:
     return hashlib.sha256(json.dumps(part, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def output_files(scene) -> dict[str, str]:
-    return {"deck": deck.DECK_FILE, "fill": deck.FILL_FILE, "settled": deck.SETTLED_FILE, "wall_stl": deck.WALL_STL,
-            "log": LOG_FILE, "screen": SCREEN_FILE, "strobe": deck.strobe_file(scene),
-            "wall_force": deck.FORCE_FILE, "scene": SCENE_FILE}
-
-
 def write_input(scene, directory: Path, d: Derived | None = None, packing: Path | None = None) -> str:
     """Write the deck and its inputs into the run folder; return the deck's sha256.
 
@@ -105,13 +78,12 @@ def write_input(scene, directory: Path, d: Derived | None = None, packing: Path 
     directory.mkdir(parents=True, exist_ok=True)
     d = d or derive(scene)
     if packing is not None:
-        tmp = directory / (deck.PACKING_FILE + ".tmp")
-        shutil.copyfile(packing, tmp)
-        os.replace(tmp, directory / deck.PACKING_FILE)
+        with atomic_path(directory / PACKING_FILE) as tmp:
+            shutil.copyfile(packing, tmp)
     text = deck.render_deck(scene, d, packing=packing is not None)
-    write_text_atomic(directory / deck.DECK_FILE, text)
-    write_text_atomic(directory / deck.WALL_STL, deck.wall_stl(scene, d))
-    write_text_atomic(directory / deck.FILL_FILE, deck.fill_data(scene, d))
+    write_text_atomic(directory / DECK_FILE, text)
+    write_text_atomic(directory / WALL_STL, deck.wall_stl(scene, d))
+    write_text_atomic(directory / FILL_FILE, deck.fill_data(scene, d))
     write_json_atomic(directory / SCENE_FILE, scene.to_dict())
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -151,7 +123,7 @@ def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_
         if threading_is_main():
             signal.signal(signal.SIGTERM, on_term)
         try:
-            (directory / "liggghts.pid").write_text(str(proc.pid))
+            (directory / PID_FILE).write_text(str(proc.pid))
             for line in proc.stdout:
                 out.write(line)
                 watcher.feed(line)
@@ -163,7 +135,7 @@ def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_
             if threading_is_main():
                 signal.signal(signal.SIGTERM, previous_term)
             watcher.close()
-            (directory / "liggghts.pid").unlink(missing_ok=True)
+            (directory / PID_FILE).unlink(missing_ok=True)
     log = directory / LOG_FILE
     if returncode != 0:
         err = _error_line(screen, log)
@@ -220,7 +192,7 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packin
     if not final or final != settled:
         raise LiggghtsFailed(f"atoms were lost: {final} grains at the end of {settled} settled "
                              "(a timestep too large makes grains vanish without an error)", log)
-    strobe = directory / deck.strobe_file(scene)
+    strobe = directory / strobe_file(scene.output.dump_format)
     if scene.output.dump_format == "text":
         frames = _count_frames(strobe)
         if frames != d.n_frames:
@@ -232,6 +204,7 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packin
         warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * OVERLAP_WARN:.0f}%: "
                         "the grains are too soft for this load (raise youngs_modulus_pa)")
     return {"grains": final, "frames": d.n_frames, "max_overlap_m": overlap, "max_overlap_rel": round(rel, 6),
+            "max_overlap_limit_rel": OVERLAP_WARN,
             "max_overlap_by_stage_m": watcher.max_overlap_m, "max_kinetic_energy_by_stage_j": watcher.max_kinetic_j,
             "warnings": warnings}
 
@@ -281,8 +254,8 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
             raise EmbankmentError(f"{directory} is being run by process {pid}")
     profile = profile or Profile()
     cmd = profile.command(np)  # fails early when the binary is missing
-    for name in (deck.strobe_file(scene), deck.FORCE_FILE, LOG_FILE, SCREEN_FILE, deck.SETTLED_FILE,
-                 deck.PACKING_FILE):
+    for name in (strobe_file(scene.output.dump_format), FORCE_FILE, LOG_FILE, SCREEN_FILE, SETTLED_FILE,
+                 PACKING_FILE):
         (directory / name).unlink(missing_ok=True)
     packing = Path(packing) if packing is not None else None
     if packing is not None and not packing.is_file():

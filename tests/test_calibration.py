@@ -5,8 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.calibration import angles_from_forces, first_cycle_forces, phi_from_ratio, pile_bulk
-from analysis.coulomb import active_limit, passive_limit
+from analysis.physics.calibration import angles_from_forces, first_cycle_forces, phi_from_ratio, pile_bulk
+from analysis.physics.coulomb import active_limit, passive_limit
 
 
 @pytest.mark.parametrize("phi,phi_w", [(20.0, 0.0), (24.0, 10.0), (35.0, 20.0)])
@@ -45,7 +45,7 @@ def test_pile_bulk_of_a_square_lattice():
 
 @pytest.mark.liggghts
 def test_contact_friction_half_gives_a_macroscopic_phi_near_24_degrees(tiny_dict, tmp_path):
-    from liggghts_driver.calibrate import measure_angles
+    from liggghts_driver.flows.calibrate import measure_angles
     from liggghts_driver.scene import apply_overrides, scene_from_dict
 
     scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.008}))

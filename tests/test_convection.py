@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from analysis.convection import (
+from analysis.physics.convection import (
     MeanField,
     cycle_displacements,
     divergence,

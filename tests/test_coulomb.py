@@ -1,4 +1,4 @@
-"""The Coulomb wedge theory (analysis.coulomb), its figures and the `embankment theory` command."""
+"""The Coulomb wedge theory (analysis.physics.coulomb), its figures and the `embankment theory` command."""
 from __future__ import annotations
 
 import csv
@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from analysis import coulomb
-from analysis.coulomb import (InputError, active_force, active_limit, cyclic_root, cyclic_solution,
+from analysis.physics import coulomb
+from analysis.physics.coulomb import (InputError, active_force, active_limit, cyclic_root, cyclic_solution,
                               passive_force, passive_limit, to_newtons)
-from analysis.theory_figures import PAPER_TABLE_1, write_figures
+from analysis.views.theory import PAPER_TABLE_1, write_figures
 from liggghts_driver import cli
 
 rad = np.radians
@@ -211,9 +211,9 @@ def test_bad_input_raises_value_error_naming_parameter_value_and_rule(call, name
 @pytest.fixture
 def theory(monkeypatch, capsys):
     """Run `embankment theory ARGS` through liggghts_driver.cli; return (code, stdout, stderr)."""
-    assert cli.COMMANDS["theory"] == "analysis.theory_cli"
+    assert "theory" in cli.COMMANDS
     # only this subcommand: the others' modules are not needed to parse it
-    monkeypatch.setattr(cli, "COMMANDS", {"theory": cli.COMMANDS["theory"]})
+    monkeypatch.setattr(cli, "COMMANDS", ("theory",))
 
     def run(*args):
         code = cli.main(["theory", *map(str, args)])

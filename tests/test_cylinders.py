@@ -6,9 +6,9 @@ import re
 import numpy as np
 import pytest
 
-from analysis.dumps import iter_frames as read_frames
+from analysis.io.dumps import iter_frames as read_frames
 from liggghts_driver.derived import cylinder_layout, derive
-from liggghts_driver.pipeline import after_run
+from liggghts_driver.flows.postprocess import after_run
 from liggghts_driver.runner import read_manifest, run_scene
 from liggghts_driver.scene import apply_overrides, scene_from_dict
 

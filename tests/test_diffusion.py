@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from analysis.convection import cycle_displacements, grid_edges
-from analysis.diffusion import (
+from analysis.physics.convection import cycle_displacements, grid_edges
+from analysis.physics.diffusion import (
     accumulated_paths,
     diffusion_coefficients,
     ensemble_msd,

@@ -10,8 +10,8 @@ import warnings
 import numpy as np
 import pytest
 
-from analysis import dumps
-from analysis.dumps import DumpFormatError, Frame, TruncatedFrameWarning
+from analysis.io import dumps
+from analysis.io.dumps import DumpFormatError, Frame, TruncatedFrameWarning
 
 BOX = np.array([[0.0, 0.3], [0.0, 0.004], [0.0, 0.2]])
 PROJECT_FORMAT = "%d %d %.10e %.10e %.10e %.10e %.10e %.10e %.10e"  # the decks' dump_modify format

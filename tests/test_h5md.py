@@ -9,10 +9,14 @@ import h5py
 import numpy as np
 import pytest
 
-from analysis import dumps, ingest_cli, load
-from analysis.dumps import Frame
-from analysis.h5md import H5MDWriter
-from analysis.ingest import IngestError, ingest, read_force_series
+from analysis import load
+from analysis.io import dumps
+from liggghts_driver import cli
+from analysis.io.dumps import Frame
+from analysis.io.h5md import H5MDWriter
+from analysis.errors import IngestError
+from analysis.io.ingest import read_force_series
+from liggghts_driver.flows.postprocess import ingest_source as ingest
 from test_dumps import STEPS, liggghts_run, make_frame, write_binary, write_text  # noqa: F401
 
 MDAnalysis = pytest.importorskip("MDAnalysis")
@@ -137,7 +141,7 @@ def test_ingesting_a_run_that_went_on_appends_its_new_frames(tmp_path, monkeypat
         calls.append(kwargs.get("start_step"))
         return real(*args, **kwargs)
 
-    monkeypatch.setattr("analysis.ingest.iter_frames", spy)
+    monkeypatch.setattr("analysis.io.ingest.iter_frames", spy)
     out = ingest(tmp_path / "r")
     assert calls == [4 * HALF]  # only the new frames were read
     got = trajectory_arrays(out)
@@ -212,7 +216,7 @@ def test_per_grain_scalars_read_back_exactly_when_chunks_repeat_or_change(tmp_pa
                                                                           monkeypatch):
     # 3 frames per scalar chunk; rows constant over chunks, changing inside one and at its
     # edges, NaN rows repeated, a partly filled last chunk
-    monkeypatch.setattr("analysis.h5md.SCALAR_CHUNK_BYTES", 3 * 8 * 8)
+    monkeypatch.setattr("analysis.io.h5md.SCALAR_CHUNK_BYTES", 3 * 8 * 8)
     frames = scalar_pattern_frames("aab" "bbb" "bbb" "abb" "bbb" "nnn" "nnb" "bb")
     with H5MDWriter(tmp_path / "s.h5", timestep_s=DT) as writer:
         for frame in frames:
@@ -227,7 +231,7 @@ def test_per_grain_scalars_read_back_exactly_when_chunks_repeat_or_change(tmp_pa
 
 def test_appending_into_a_partly_filled_scalar_chunk_gives_the_file_written_at_once(
         tmp_path, monkeypatch):
-    monkeypatch.setattr("analysis.h5md.SCALAR_CHUNK_BYTES", 3 * 8 * 8)
+    monkeypatch.setattr("analysis.io.h5md.SCALAR_CHUNK_BYTES", 3 * 8 * 8)
     frames = scalar_pattern_frames("aab" "bbb" "b" "bb" "bbb" "aa")
     with H5MDWriter(tmp_path / "once.h5", timestep_s=DT) as writer:
         for frame in frames:
@@ -257,8 +261,7 @@ def test_compressed_trajectory_reads_back_the_same(tmp_path):
 
 def test_load_gives_arrays_a_long_table_and_the_force_series_with_phase(tmp_path):
     frames = make_run(tmp_path / "r")
-    ingest(tmp_path / "r")
-    run = load(tmp_path / "r")
+    run = load(ingest(tmp_path / "r"))
     assert run.positions.shape == (6, 40, 3) and run.velocities.shape == (6, 40, 3)
     np.testing.assert_array_equal(run.positions, sorted_positions(frames))
     np.testing.assert_array_equal(run.ids, np.arange(1, 41))
@@ -309,14 +312,13 @@ def test_force_series_title_names_extra_columns_and_a_cut_last_line_is_dropped(t
 # CLI
 
 def test_cli_names_the_path_and_the_problem_on_bad_input(tmp_path, capsys):
-    parser = _parser()
     (tmp_path / "empty").mkdir()
     cases = {str(tmp_path / "missing"): "no such run folder or dump file",
              str(tmp_path / "empty"): "no manifest.json",
              str(tmp_path / "junk.dump"): "does not start with ITEM:"}
     (tmp_path / "junk.dump").write_text("not a dump\n")
     for source, message in cases.items():
-        assert ingest_cli.main(parser.parse_args([source])) != 0
+        assert cli.main(["ingest", source]) != 0
         err = capsys.readouterr().err
         assert source in err and message in err, err
 
@@ -333,16 +335,9 @@ def test_a_manifest_that_names_no_dump_is_an_ingest_error(tmp_path):
 def test_cli_writes_the_file_given_by_out(tmp_path, capsys):
     make_run(tmp_path / "r", binary=False)
     target = tmp_path / "elsewhere.h5"
-    assert ingest_cli.main(_parser().parse_args([str(tmp_path / "r"), "--out", str(target)])) == 0
+    assert cli.main(["ingest", str(tmp_path / "r"), "--out", str(target)]) == 0
     assert str(target) in capsys.readouterr().out
     assert load(target).n_frames == 6
-
-
-def _parser():
-    import argparse
-    parser = argparse.ArgumentParser()
-    ingest_cli.configure(parser)
-    return parser
 
 
 # -------------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from analysis.dumps import iter_frames
+from analysis.io.dumps import iter_frames
 from liggghts_driver.derived import derive
 from liggghts_driver.errors import SceneError
 from liggghts_driver.runner import run_scene
@@ -44,7 +44,7 @@ def test_soft_grains_warn_about_their_overlap_and_stiff_ones_do_not(tiny_dict, t
 
 
 def test_high_friction_where_the_theory_has_no_cyclic_solution_runs_cleanly(tiny_dict, tmp_path):
-    from analysis.coulomb import cyclic_solution
+    from analysis.physics.coulomb import cyclic_solution
 
     assert cyclic_solution(40.0, 30.0).reason is not None
     _, d, m = run(tiny_dict, tmp_path, {"material.friction_deg": 40.0, "material.wall_friction_deg": 30.0,

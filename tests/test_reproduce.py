@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.convection import MeanField, stream_function
-from analysis.reproduction import (cell_speed, flow_by_region, local_exponents, power_law,
+from analysis.physics.convection import MeanField, stream_function
+from analysis.reports.measurements import (cell_speed, flow_by_region, local_exponents, power_law,
                                    roll_fluxes, steady_window)
-from analysis.reproduction_report import FIGURES
-from liggghts_driver.reproduce import roles, study_file
+from analysis.reports.reproduction import FIGURES
+from liggghts_driver.flows.reproduce import roles, study_file
 from liggghts_driver.study import load_study
 from tests.synthetic_roll import A, H, L, roll_velocity
 

@@ -12,12 +12,12 @@ import time
 import numpy as np
 import pytest
 
-from liggghts_driver.deck import DECK_FILE
+from liggghts_driver.runfolder import DECK_FILE
 from liggghts_driver.derived import derive
 from liggghts_driver.errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound
 from liggghts_driver.runner import Profile, execute, read_manifest, run_scene, write_input
 from liggghts_driver.scene import Numerics, apply_overrides, scene_from_dict
-from analysis.dumps import iter_frames as read_frames
+from analysis.io.dumps import iter_frames as read_frames
 
 pytestmark = pytest.mark.liggghts
 
@@ -244,7 +244,7 @@ def test_a_settled_packing_is_reused_by_a_run_with_another_stroke(tiny_dict, tmp
 
 
 def test_the_pile_can_start_at_a_given_slope(tiny_dict, tmp_path):
-    from analysis.surface import surface_profiles, surface_slope
+    from analysis.physics.surface import surface_profiles, surface_slope
 
     scene = scene_from_dict(apply_overrides(tiny_dict, {"geometry.initial_slope_deg": 20.0}))
     run_scene(scene, tmp_path / "run", progress=False)

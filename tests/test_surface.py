@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from analysis.surface import failure_angles, surface_profiles, surface_slope
+from analysis.physics.surface import failure_angles, surface_profiles, surface_slope
 
 R = 0.001                    # m, grain radius
 X_EDGES = np.arange(-0.01, 0.2 + 1e-9, 2 * R)

@@ -1,11 +1,11 @@
-"""analysis.transient on synthetic ensembles with a known answer."""
+"""analysis.physics.transient on synthetic ensembles with a known answer."""
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.transient import (cycles_to_band, ensemble, ensemble_stats, fit_exponential,
+from analysis.physics.transient import (cycles_to_band, ensemble, ensemble_stats, fit_exponential,
                                 peak_force_per_cycle, slope_per_cycle, steady_state)
 
 

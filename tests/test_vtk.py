@@ -11,11 +11,13 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-from analysis import view_cli
-from analysis import vtk as V
-from analysis.dumps import Frame, write_text_frame
-from analysis.ingest import ingest
-from analysis.loaders import load
+from liggghts_driver.cli import view as view_cli
+from analysis.views import render as R
+from analysis.views import vtk_export as V
+from analysis.io.dumps import Frame, write_text_frame
+from liggghts_driver.flows.postprocess import ingest_source as ingest
+from analysis.io.h5md import load
+from liggghts_driver import cli
 from liggghts_driver.cli import build_parser
 
 HALF = 100  # steps per half cycle
@@ -206,13 +208,13 @@ def test_bad_options_are_named_with_their_rule(h5, tmp_path):
     with pytest.raises(V.ViewError, match=r"compression='gzip': must be one of none, lz4"):
         V.export_vtk(run, tmp_path, compression="gzip")
     with pytest.raises(V.ViewError, match=r"frame=5: the run has 5 frames: 0..4, or -5..-1"):
-        V.frame_index(run, 5)
-    assert V.frame_index(run, -1) == 4
+        R.frame_index(run, 5)
+    assert R.frame_index(run, -1) == 4
     with pytest.raises(V.ViewError, match="color='pressure': must be one of"):
-        V.check_color(run, "pressure")
+        R.check_color(run, "pressure")
     run.elements.pop("velocity")
     with pytest.raises(V.ViewError, match="no velocities"):
-        V.check_color(run, "speed")
+        R.check_color(run, "speed")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -232,15 +234,15 @@ def assert_picture(path, size):
 
 
 def test_png_is_rendered_off_screen_and_not_blank(h5, tmp_path):
-    png = V.render_png(h5, tmp_path / "last.png", size=(640, 360))
+    png = R.render_png(h5, tmp_path / "last.png", size=(640, 360))
     image = assert_picture(png, (640, 360))
-    speed = assert_picture(V.render_png(h5, tmp_path / "speed.png", frame=1, color="speed",
+    speed = assert_picture(R.render_png(h5, tmp_path / "speed.png", frame=1, color="speed",
                                         size=(640, 360)), (640, 360))
     assert not np.array_equal(image, speed)
 
 
 def test_gif_has_one_picture_per_cycle(h5, tmp_path):
-    gif = V.render_gif(h5, tmp_path / "cycles.gif", size=(320, 180), color="species")
+    gif = R.render_gif(h5, tmp_path / "cycles.gif", size=(320, 180), color="species")
     frames = iio.imread(gif, index=None)
     assert frames.shape[:3] == (3, 180, 320)  # frames 0, 2, 4: pulled back
     assert len(np.unique(frames[-1].reshape(-1, frames.shape[-1]), axis=0)) > 3
@@ -255,12 +257,11 @@ def test_view_command_is_registered():
 
 
 def test_view_help_lists_every_colour():
-    assert all(c in view_cli.COLOR_HELP for c in V.COLORS)
+    assert all(c in view_cli.COLOR_HELP for c in R.COLORS)
 
 
 def run_view(argv):
-    args = build_parser().parse_args(["view", *map(str, argv)])
-    return args._main(args)
+    return cli.main(["view", *map(str, argv)])
 
 
 def test_view_ingests_a_run_folder_and_writes_the_last_picture(tmp_path, capsys):

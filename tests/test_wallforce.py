@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.wallforce import STANDARD_GRAVITY_M_S2, force_per_cycle, force_unit_N
+from analysis.physics.wallforce import STANDARD_GRAVITY_M_S2, force_per_cycle, force_unit_N
 
 RHO, H0, THICKNESS = 1500.0, 0.05, 0.005       # kg/m^3, m, m
 SAMPLES = 64                                   # per cycle, one of them at phase pi

@@ -1,0 +1,169 @@
+"""Free surface and shear band: the surface profile h(x) per frame, its slope beta near the wall,
+and the failure (localisation) angle alpha of each half cycle.
+
+Angles are in degrees. beta > 0 when the surface rises away from the wall (height h0 + x tan
+beta at distance x from the wall); alpha is the angle from the horizontal of the failure plane
+through the foot of the wall, rising into the pile. Positions are arrays (frames, grains, 3) in
+m, as in `analysis.physics.convection`; the wall position (m) is the x of its face, per frame.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from analysis.physics.convection import HALVES, X, Z, bin_index, half_cycle_frames
+
+
+def surface_profiles(positions, radius_m, x_edges, median_bins=3):
+    """Free-surface height per frame and x bin, m.
+
+    The height of a bin is that of the highest grain top (z + radius) whose centre lies in it;
+    a running median over ``median_bins`` neighbouring bins then removes isolated grains that
+    stick out (bouncing or rolling on the surface). Empty bins are NaN.
+
+    Parameters
+    ----------
+    positions : array (frames, grains, 3) or (grains, 3), m
+    radius_m : array (grains,), m
+    x_edges : uniform bin edges along x, m
+
+    Returns
+    -------
+    array (frames, bins), or (bins,) for a single frame
+    """
+    positions = np.asarray(positions)
+    single = positions.ndim == 2
+    if single:
+        positions = positions[None]
+    n_frames, nx = len(positions), len(x_edges) - 1
+    index, inside = bin_index(positions[..., X], x_edges)
+    flat = (np.arange(n_frames)[:, None] * nx + index)[inside]
+    top = (positions[..., Z] + np.asarray(radius_m)[None, :])[inside]
+    h = np.full(n_frames * nx, -np.inf)
+    np.maximum.at(h, flat, top)
+    h = h.reshape(n_frames, nx)
+    h[np.isneginf(h)] = np.nan
+    if median_bins > 1:
+        h = _running_median(h, median_bins)
+    return h[0] if single else h
+
+
+def surface_slope(x_m, h_m, wall_x_m, window_m, frames_per_cycle=2):
+    """Slope beta of the free surface near the wall, per frame.
+
+    A straight line h = h0 + (x - x_wall) tan beta is fitted by least squares to the bins whose
+    centres lie between ``window_m = (near, far)`` m from the wall face.
+
+    Parameters
+    ----------
+    x_m : array (bins,), bin centres, m
+    h_m : array (frames, bins), m, from `surface_profiles`
+    wall_x_m : array (frames,), wall face position, m
+    window_m : (near, far) distances from the wall face, m
+
+    Returns
+    -------
+    DataFrame, one row per frame: frame, cycle, phase_rad, beta_deg, beta_err_deg (standard
+    error of the fit), h0_m (fitted height at the wall face), n_bins
+    """
+    h_m = np.atleast_2d(h_m)
+    dist = np.asarray(x_m)[None, :] - np.asarray(wall_x_m, dtype=float).reshape(-1, 1)
+    use = np.isfinite(h_m) & (dist >= window_m[0]) & (dist <= window_m[1])
+    d, h = np.where(use, dist, 0.0), np.where(use, h_m, 0.0)
+    n = use.sum(axis=1)
+    sd, sh = d.sum(axis=1), h.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sdd = (d * d).sum(axis=1) - sd * sd / n
+        slope = ((d * h).sum(axis=1) - sd * sh / n) / sdd
+        h0 = (sh - slope * sd) / n
+        residual = np.where(use, h_m - h0[:, None] - slope[:, None] * dist, 0.0)
+        slope_err = np.sqrt((residual**2).sum(axis=1) / (n - 2) / sdd)
+    fitted = n >= 3
+    frame = np.arange(len(h_m))
+    return pd.DataFrame({
+        "frame": frame,
+        "cycle": frame // frames_per_cycle,
+        "phase_rad": 2 * np.pi * (frame % frames_per_cycle) / frames_per_cycle,
+        "beta_deg": np.where(fitted, np.degrees(np.arctan(slope)), np.nan),
+        "beta_err_deg": np.where(fitted, np.degrees(slope_err / (1 + slope**2)), np.nan),
+        "h0_m": np.where(fitted, h0, np.nan),
+        "n_bins": n,
+    })
+
+
+def failure_angles(positions, wall_x_m, frames_per_cycle=2, threshold_fraction=0.25):
+    """Failure (localisation) angle alpha of each half cycle.
+
+    Method: over a half cycle (push: phase 0 -> pi, pull: pi -> 2 pi) a grain is moving when its
+    x-z displacement exceeds ``threshold_fraction`` times the wall's displacement. Each grain
+    is placed at the middle of its path, and the foot of the wall at the middle of the wall's
+    stroke, z = 0. A plane through the foot at angle alpha splits the pile into the wedge between
+    it and the wall (moving) and the rest (static); alpha is the one that misclassifies the
+    fewest grains, taken midway between the angular positions of the two grains that bound it.
+    Grains sliding on the free surface beyond the wedge count as misclassified, so
+    ``misclassified_fraction`` says how plane-like the boundary was.
+
+    Parameters
+    ----------
+    positions : array (frames, grains, 3), m
+    wall_x_m : array (frames,), wall face position, m
+
+    Returns
+    -------
+    DataFrame, one row per half cycle in time order: cycle, half ("push"/"pull"), alpha_deg,
+    moving_fraction, misclassified_fraction
+    """
+    wall_x_m = np.asarray(wall_x_m, dtype=float)
+    parts = []
+    for half in HALVES:
+        a, b = half_cycle_frames(len(positions), frames_per_cycle, half)
+        step = positions[b] - positions[a]
+        mid = positions[a] + 0.5 * step
+        stroke = np.abs(wall_x_m[b] - wall_x_m[a])
+        moving = np.hypot(step[..., X], step[..., Z]) > threshold_fraction * stroke[:, None]
+        foot = 0.5 * (wall_x_m[a] + wall_x_m[b])
+        angle = np.arctan2(mid[..., Z], mid[..., X] - foot[:, None])
+        alpha, wrong = _best_split(angle, moving)
+        parts.append(pd.DataFrame({
+            "frame": a,
+            "cycle": a // frames_per_cycle,
+            "half": half,
+            "alpha_deg": np.degrees(alpha),
+            "moving_fraction": moving.mean(axis=1),
+            "misclassified_fraction": wrong,
+        }))
+    table = pd.concat(parts).sort_values("frame", kind="stable")
+    return table.drop(columns="frame").reset_index(drop=True)
+
+
+def _best_split(angle, moving):
+    """Per row, the threshold on ``angle`` that best separates moving (above) from static."""
+    order = np.argsort(angle, axis=1)
+    angle = np.take_along_axis(angle, order, axis=1)
+    moving = np.take_along_axis(moving, order, axis=1)
+    n_rows, n = angle.shape
+    # errors when the first k grains (smallest angles) are called static: moving among them
+    # plus static among the rest
+    moving_below = np.zeros((n_rows, n + 1))
+    np.cumsum(moving, axis=1, out=moving_below[:, 1:])
+    static_above = (n - moving.sum(axis=1, keepdims=True)) - (np.arange(n + 1) - moving_below)
+    errors = moving_below + static_above
+    k = errors.argmin(axis=1)
+    inner = (k > 0) & (k < n)
+    rows = np.arange(n_rows)
+    kk = np.clip(k, 1, n - 1)
+    split = 0.5 * (angle[rows, kk - 1] + angle[rows, kk])
+    return np.where(inner, split, np.nan), errors[rows, k] / n
+
+
+def _running_median(h, size):
+    half = size // 2
+    padded = np.pad(h, ((0, 0), (half, half)), constant_values=np.nan)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, size, axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows beyond the pile
+        smooth = np.nanmedian(windows, axis=2)
+    return np.where(np.isfinite(h), smooth, np.nan)

@@ -1,0 +1,1 @@
+"""Reports written from measured runs: the reproduction of the paper."""

@@ -1,0 +1,518 @@
+"""The reproduction report: Markdown and figures comparing a study's runs with the Coulomb theory
+and answering the paper's open questions (docs/reproduction.md).
+
+`write_report(measured, path, ...)` takes a `Measured`: the table of the measured runs, one
+row per finished run with its role columns (setting, amplitude_m, initial_slope_deg, lid_kg,
+base_material, sweep, at_ref, model, seed, wall_friction_deg) and the numbers of
+`analysis.reports.measurements.measure_run`. Every section is written from what the runs hold and
+left out when they hold nothing for it; the summary at the top collects each section's answer.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from analysis.io.atomic import atomic_path, write_text_atomic
+from analysis.views import reproduction as rf
+from analysis.views.figures import push_pull_figure, tracks_figure
+from analysis.reports.measurements import local_exponents, passive_curve, power_law
+from analysis.physics.coulomb import predict
+
+FIGURES = ("starts.png", "hardening.png", "speed_maps.png", "tracks.png", "push_pull.png",
+           "scaling.png", "regions.png")
+SUMMARY_MARK = "<!-- summary -->"
+DRIFT_SHARE = 0.3  # |mean u| / speed above which a stroke's mean flow is a creep, not a steady roll
+
+
+@dataclass
+class Measured:
+    """What the report is written from: `runs` (above), `per_cycle` run id -> per-cycle table,
+    `analyses` run id -> {"full", "steady"} Analyses, the study's name and file, where its run
+    folders are, the ids not finished, and the particle-steps of other studies to project."""
+
+    runs: pd.DataFrame
+    per_cycle: dict
+    analyses: dict
+    study_name: str
+    study_file: str
+    run_folders: str
+    missing: list
+    projections: dict = field(default_factory=dict)   # label -> (runs, particle-steps)
+
+
+def write_report(m: Measured, path: Path) -> None:
+    """Write the figures into <path's folder>/figures/<path's stem>/ and the Markdown at `path`,
+    each to a temporary name, then renamed."""
+    if m.runs.empty:
+        raise ValueError(f"study {m.study_name}: no finished run to report on ({len(m.missing)} missing)")
+    path = Path(path)
+    doc = Doc(m, path.parent / "figures" / path.stem, path.parent)
+    ctx = Context.of(m)
+    doc.h1(f"Reproduction of Evesque (2005) by simulation: study `{m.study_name}`")
+    doc.p(f"Written by `embankment reproduce` from the study file `{m.study_file}` ({len(m.runs)} "
+          f"runs measured, {len(m.missing)} missing). Every figure and number below comes from "
+          "these runs. An ensemble is the runs of one setting differing only by seed, reported as "
+          "mean +/- standard error (SE) unless said otherwise. Forces are in units of "
+          "rho_bulk g h0^2/2 times the layer thickness (rho_bulk and h0 measured per run and "
+          "cycle). Each run is split into a transient and a steady window (its last half); steady "
+          "values are averages over that window.")
+    doc.p("The model's own error (in-plane spheres and the default numerics against the most "
+          "faithful setting) is measured in [speed-vs-error.md](speed-vs-error.md) in units of the "
+          "run-to-run spread: it adds to the SEs below up to about the spread of one run.")
+    doc.lines += ["## Summary", "", SUMMARY_MARK, ""]
+    doc.runs_table()
+    for section in (forces_section, slope_section, hardening_section, flow_section,
+                    scaling_section, localisation_section, cost_section):
+        section(doc, ctx)
+    doc.write(path)
+
+
+@dataclass
+class Context:
+    """The ensembles the sections share."""
+
+    runs: pd.DataFrame
+    ref: pd.DataFrame        # at the sweep's largest stroke
+    sweep: pd.DataFrame      # flat start, free surface, base material
+    ref_flat: pd.DataFrame   # both
+    materials: dict          # base_material (bool) -> calibration and theory
+    per_cycle: dict
+    analyses: dict
+
+    @classmethod
+    def of(cls, m: Measured) -> "Context":
+        runs = m.runs
+        ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
+        return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref), m.per_cycle, m.analyses)
+
+    @property
+    def base(self):
+        return self.materials.get(True)
+
+    @property
+    def theory(self):
+        return self.base["theory"] if self.base else None
+
+
+def calibrate(ref: pd.DataFrame) -> dict:
+    """Per material: phi from the first cycle of its flat, free runs at the reference stroke
+    (mean and SE over seeds), phi_w the contact wall friction, and Coulomb's prediction."""
+    out = {}
+    flat = ref[(ref["initial_slope_deg"] == 0) & (ref["lid_kg"] == 0)]
+    for is_base, g in flat.groupby("base_material"):
+        phi = g["calib_phi_from_ratio_deg"].dropna()
+        phi_w = float(g["wall_friction_deg"].iloc[0])
+        mean_phi = float(phi.mean()) if len(phi) else float("nan")
+        out[bool(is_base)] = {
+            "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
+            "runs": g,
+            "theory": predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None}
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# sections
+
+def forces_section(doc: "Doc", ctx: Context) -> None:
+    doc.h2("1. Active and passive force at a horizontal surface, failure angles")
+    if not ctx.materials:
+        return
+    rows = []
+    for _, mat in sorted(ctx.materials.items(), reverse=True):
+        t, g = mat["theory"], mat["runs"]
+        rows.append([mat["setting"], _angle(mat), f"{mat['phi_w']:g}",
+                     _pm(g["calib_P_passive_rel"]), _num(t, "P_passive", 2),
+                     _pm(g["calib_P_active_rel"]), _num(t, "P_active", 2),
+                     _pm(g["alpha_push_first_deg"]), _num(t, "alpha_passive_deg", 1),
+                     _pm(g["alpha_pull_first_deg"]), _num(t, "alpha_active_deg", 1)])
+    doc.table(["setting", "phi (deg), calibrated", "phi_w (deg)", "P_passive", "Coulomb",
+               "P_active", "Coulomb", "alpha push (deg)", "Coulomb", "alpha pull (deg)", "Coulomb"], rows)
+    doc.p("The first push of a flat pile drives it to passive failure and the first pull to active "
+          "failure; the forces are the medians over the last 30% of each half cycle "
+          "(`analysis.physics.calibration`). phi is calibrated from their ratio with phi_w set to the "
+          "contact wall friction, so the *ratio* agrees with Coulomb by construction; the absolute "
+          "forces and the failure angles are the test. The failure angle is the plane through the "
+          "foot of the wall that best separates the grains that moved more than a quarter of the "
+          "stroke (`analysis.physics.surface.failure_angles`).")
+    doc.caption(ctx.ref[(ctx.ref["initial_slope_deg"] == 0) & (ctx.ref["lid_kg"] == 0)])
+    base, t = ctx.base, ctx.theory
+    if base and t:
+        g = base["runs"]
+        doc.finding(f"Forces at a flat surface ({base['setting']}): P_passive "
+                    f"{_pm(g['calib_P_passive_rel'])} against Coulomb's {t['P_passive']:.2f}, P_active "
+                    f"{_pm(g['calib_P_active_rel'])} against {t['P_active']:.2f}, for the calibrated "
+                    f"phi = {_angle(base)} deg (phi_w = {base['phi_w']:g} deg); "
+                    f"first-push failure angle {_pm(g['alpha_push_first_deg'])} deg against "
+                    f"{t['alpha_passive_deg']:.1f}, first pull {_pm(g['alpha_pull_first_deg'])} against "
+                    f"{t['alpha_active_deg']:.1f}.")
+
+
+def slope_section(doc: "Doc", ctx: Context) -> None:
+    doc.h2("2. The slope reached under cycles, from a flatter and a steeper start")
+    starts = _starts(ctx)
+    if starts.empty:
+        return
+    beta_c = ctx.theory["beta_cyclic_deg"] if ctx.theory else None
+    series, steady_from, rows = {}, {}, []
+    for slope, g in starts.groupby("initial_slope_deg"):
+        label = "flat start" if slope == 0 else f"start at {slope:g} deg"
+        series[label] = pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"] for rid in g["run_id"]})
+        steady_from[label] = int(g["steady_from_cycle"].min())
+        rows.append([label, len(g), _pm(g["beta_initial_deg"]), _pm(g["beta_steady_deg"]),
+                     _pm(g["alpha_push_deg"]), _pm(g["alpha_pull_deg"])])
+    doc.figure(rf.slope_starts_figure(series, beta_c, steady_from), "starts.png",
+               "Free-surface slope near the wall per cycle (phase 0), mean +/- SD of each start", starts)
+    doc.table(["start", "runs", "beta after settling (deg)", "steady beta (deg)",
+               "steady alpha push (deg)", "steady alpha pull (deg)"], rows)
+    if beta_c is None:
+        return
+    t = ctx.theory
+    doc.p(f"Coulomb's cyclic slope for the calibrated phi = {ctx.base['phi']:.1f} deg, phi_w = "
+          f"{ctx.base['phi_w']:g} deg is beta_cyclic = {beta_c:.1f} deg, where the push and pull "
+          f"fail on the same plane, alpha_cyclic = {t['alpha_cyclic_deg']:.1f} deg.")
+    parts = []
+    for slope, g in starts.groupby("initial_slope_deg"):
+        v = g["beta_steady_deg"].dropna()
+        parts.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start: {_pm(v)} deg "
+                     f"({_sigmas(v, beta_c)})")
+    doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f} deg: " + "; ".join(parts) + ".")
+
+
+def hardening_section(doc: "Doc", ctx: Context) -> None:
+    doc.h2("3. Hardening of the passive force as the slope forms")
+    starts, t = _starts(ctx), ctx.theory
+    pts = [pd.DataFrame({"beta_deg": ctx.per_cycle[r.run_id]["beta_deg"],
+                         "P_max_rel": ctx.per_cycle[r.run_id]["P_max_rel"],
+                         "label": "flat start" if r.initial_slope_deg == 0 else f"start {r.initial_slope_deg:g} deg"})
+           for r in starts.itertuples() if "P_max_rel" in ctx.per_cycle[r.run_id]]
+    if not pts or not t or ctx.ref_flat.empty:
+        return
+    base = ctx.base
+    points = pd.concat(pts).dropna()
+    hi = max(points["beta_deg"].max(), t["beta_cyclic_deg"] or 0) + 2
+    betas = np.linspace(min(points["beta_deg"].min(), 0), hi, 120)
+    doc.figure(rf.hardening_figure(points, betas, passive_curve(base["phi"], base["phi_w"], betas),
+                                   {**t, "phi_deg": base["phi"], "phi_w_deg": base["phi_w"]}),
+               "hardening.png", "Peak push force of every cycle against that cycle's slope; the line "
+               "is Coulomb's passive force P_passive(beta) for the calibrated angles", starts)
+    g = ctx.ref_flat
+    cyclic = t["P_passive_cyclic"]
+    doc.table(["flat start, largest stroke", "P_max measured", "Coulomb P_passive"],
+              [["first cycle (flat)", _pm(g["P_max_rel_first"]), f"{t['P_passive']:.2f}"],
+               ["steady window", _pm(g["P_max_rel_steady"]),
+                f"{cyclic:.2f} (at beta_cyclic)" if cyclic else "no cyclic solution"]])
+    ratio = (g["P_max_rel_steady"] / g["P_max_rel_first"]).dropna()
+    doc.p("Table 1 of the paper predicts that the passive force grows as the slope reaches "
+          "beta_cyclic while the bulk does not change: the hardening is a change of shape.")
+    if cyclic:
+        doc.finding(f"Hardening: the peak push force grows by {_pm(ratio)} from the first cycle to "
+                    f"the steady window; Coulomb gives {cyclic / t['P_passive']:.2f} from beta = 0 "
+                    "to beta_cyclic.")
+
+
+def flow_section(doc: "Doc", ctx: Context) -> None:
+    doc.h2("4. The flow: speed maps (Fig. 15), tracks (Fig. 13), push and pull (Fig. 16)")
+    sweep = ctx.sweep
+    amps = sorted(sweep["amplitude_m"].unique())
+    if amps:
+        first = [sweep[sweep["amplitude_m"] == a].sort_values("seed").iloc[0] for a in dict.fromkeys((amps[0], amps[-1]))]
+        panels = [(f"x0 = {r.amplitude_m * 1e3:g} mm (run {r.run_id}), steady window of "
+                   f"{r.n_cycles - r.steady_from_cycle} cycles", ctx.analyses[r.run_id]["steady"]) for r in first]
+        doc.figure(rf.speed_map_figure(panels), "speed_maps.png",
+                   "Mean displacement per cycle over the steady window, smallest and largest stroke "
+                   "(one seed each; the ensembles' numbers are in the table below)", pd.DataFrame(first))
+    lids = ctx.ref[ctx.ref["lid_kg"] > 0]
+    candidates = lids if len(lids) else ctx.ref_flat
+    if len(candidates):
+        r = candidates.sort_values("seed").iloc[0]
+        doc.figure(tracks_figure(ctx.analyses[r.run_id]["full"]), "tracks.png",
+                   f"Tracks of grains chosen at fixed points of the pile, {r.setting} (run {r.run_id}, "
+                   f"all {r.n_cycles} cycles)", pd.DataFrame([r]))
+    if len(ctx.ref_flat):
+        r = ctx.ref_flat.sort_values("seed").iloc[0]
+        fig = push_pull_figure(ctx.analyses[r.run_id]["steady"])
+        if fig is not None:
+            doc.figure(fig, "push_pull.png", f"Mean displacement over the push and over the pull, "
+                       f"{r.setting} (run {r.run_id}, steady window)", pd.DataFrame([r]))
+    rows = [[s, len(g), _pm(g["speed"] * 1e3), _pm(g["drift_u"] * 1e3), _pm(g["divergence_ratio"]),
+             _pm(g["roll_flux"] * 1e6), _pm(g["counter_flux"] * 1e6), _pm(g["w_wall"] * 1e3),
+             _pm(g["u_surface"] * 1e3), _negative(g["w_wall"]), _negative(g["u_surface"])]
+            for s, g in ctx.runs.groupby("setting", sort=False)]
+    doc.table(["setting", "runs", "speed (mm/cycle)", "drift u (mm/cycle)", "divergence ratio",
+               "roll flux (mm^2/cycle)", "counter-roll flux", "w at the wall (mm/cycle)",
+               "u at the surface (mm/cycle)", "w_wall < 0", "u_surface < 0"], rows)
+    doc.p("The paper's roll goes down along the wall (w < 0 in the wall layer, 3 D thick), up and "
+          "away from the wall along the shear band, and back toward the wall down the free surface "
+          "(u < 0 in the surface layer, 3 D thick); its stream function is positive (`roll flux`, "
+          "the largest psi, the grain area carried round per cycle); a roll turning the other way "
+          "shows as `counter-roll flux` (minus the smallest psi). Speeds are the noise-corrected "
+          "|mean displacement per cycle| averaged over the cells of the steady window "
+          "(`analysis.reports.measurements.cell_speed`). A steady flow between the fixed walls has no net "
+          "horizontal flux, so `drift u` (the mean u over the cells) measures what is not steady "
+          "(the pile compacting or creeping toward the far wall); the divergence ratio is 0 for an "
+          "incompressible flow and about 0.7 for noise (`analysis.physics.convection.divergence_ratio`).")
+    g = ctx.runs
+    doc.finding(f"Roll direction over all {len(g)} runs: down along the wall in {_negative(g['w_wall'])}, "
+                f"toward the wall along the surface in {_negative(g['u_surface'])}; the paper's roll "
+                f"(psi > 0) carries {_pm(g['roll_flux'] * 1e6)} mm^2/cycle against "
+                f"{_pm(g['counter_flux'] * 1e6)} for a counter roll.")
+
+
+def scaling_section(doc: "Doc", ctx: Context) -> None:
+    doc.h2("5. Open questions")
+    doc.h3("How do convection and diffusion scale with the stroke?")
+    sweep = ctx.sweep
+    if sweep["amplitude_m"].nunique() < 2:
+        return
+    sw = sweep.groupby("amplitude_m")[["speed", "roll_flux", "D_xx", "drift_u", "beta_steady_deg",
+                                       "calib_phi_from_ratio_deg"]].agg(["mean", "sem", "count"])
+    sw.columns = [a if b == "mean" else f"{a}_{b}" for a, b in sw.columns]
+    sw = sw.rename(columns={"speed_count": "n"}).reset_index()
+    sw["drift_share"] = sw["drift_u"].abs() / sw["speed"]
+    creeping = sw.loc[sw["drift_share"] > DRIFT_SHARE, "amplitude_m"].tolist()
+    fits = {q: power_law(sweep["amplitude_m"], sweep[q]) for q in ("speed", "roll_flux")}
+    d_fit = power_law(sweep["speed"], sweep["D_xx"])
+    doc.figure(rf.scaling_figure(sw, fits, sweep, d_fit), "scaling.png",
+               "Convection speed and roll flux against stroke (ensemble mean +/- SE), and the "
+               "diffusion coefficient against the convection speed, one point per run (steady windows)", sweep)
+    h0 = float(sweep["h0_nominal_m"].iloc[0])
+    doc.table(["x0 (mm)", "x0/h0", "runs", "speed (mm/cycle)", "speed / x0", "|drift u| / speed",
+               "roll flux (mm^2/cycle)", "D_xx (mm^2/cycle)", "steady beta (deg)", "phi from cycle 0 (deg)"],
+              [[f"{r.amplitude_m * 1e3:g}", f"{r.amplitude_m / h0:.3f}", int(r.n),
+                f"{r.speed * 1e3:.3g} +/- {r.speed_sem * 1e3:.2g}", f"{r.speed / r.amplitude_m:.3g}",
+                f"{r.drift_share:.2f}", f"{r.roll_flux * 1e6:.3g} +/- {r.roll_flux_sem * 1e6:.2g}",
+                f"{r.D_xx * 1e6:.3g} +/- {r.D_xx_sem * 1e6:.2g}",
+                f"{r.beta_steady_deg:.1f} +/- {r.beta_steady_deg_sem:.1f}",
+                f"{r.calib_phi_from_ratio_deg:.1f} +/- {r.calib_phi_from_ratio_deg_sem:.1f}"] for r in sw.itertuples()])
+    doc.p("The last two columns: the slope of the steady window, and phi from the first push and "
+          "pull of each stroke. A small stroke's first push does not reach full passive failure, "
+          "so its force ratio gives a smaller phi: the calibration of section 1 uses the largest "
+          "stroke. The steady slope is measured over the steady window whether or not the slope "
+          "has stopped rising: compare strokes over runs of the same length.")
+    if creeping:
+        doc.p(f"At x0 = {', '.join(f'{a * 1e3:g}' for a in creeping)} mm the mean flow of the steady window "
+              f"is mostly a drift of the whole pile (|drift u| above {DRIFT_SHARE:g} of the speed): the "
+              "pile still creeps, so these strokes have not reached a steady roll in this many cycles "
+              "and their speeds are upper bounds on the convection. The exponents below are given "
+              "over all strokes and, where at least two remain, over the strokes with a steady roll.")
+    answers = []
+    for q, name in (("speed", "convection speed"), ("roll_flux", "roll flux")):
+        fit = fits[q]
+        loc = local_exponents(sw["amplitude_m"], sw[q], sw[q + "_sem"])
+        doc.p(f"{name.capitalize()}: a power law through all runs gives x0^{fit['exponent']:.2f} +/- "
+              f"{fit['exponent_err']:.2f}; between neighbouring strokes the exponent is "
+              + ", ".join(f"{r.exponent:.2f} +/- {r.exponent_err:.2f} ({r.x_from * 1e3:g} to {r.x_to * 1e3:g} mm)"
+                          for r in loc.itertuples()) + ".")
+        text = (f"{name} ~ x0^{fit['exponent']:.2f} +/- {fit['exponent_err']:.2f} "
+                f"({_verdict(fit['exponent'], fit['exponent_err'], (1, 2))})"
+                if np.isfinite(fit["exponent_err"]) else
+                f"{name}: too few runs for an exponent with an error ({fit['points']} points)")
+        steady = sweep[~sweep["amplitude_m"].isin(creeping)]
+        if creeping and steady["amplitude_m"].nunique() >= 2:
+            sfit = power_law(steady["amplitude_m"], steady[q])
+            line = (f"x0^{sfit['exponent']:.2f} +/- {sfit['exponent_err']:.2f} over the strokes with a "
+                    f"steady roll ({', '.join(f'{a * 1e3:g}' for a in sorted(steady['amplitude_m'].unique()))} mm; "
+                    f"{_verdict(sfit['exponent'], sfit['exponent_err'], (1, 2))})")
+            doc.p(f"{name.capitalize()}: {line}.")
+            text += f", {line}"
+        answers.append(text)
+    doc.p("The paper predicts an exponent of 2 at small strokes (the shear band does not move to "
+          "first order in x0) and 1 at large ones. The roll flux is the largest value of the stream "
+          "function, the grain area carried round the roll per cycle (the paper's j).")
+    doc.p(f"Diffusion: over the sweep's runs D_xx ~ speed^{d_fit['exponent']:.2f} +/- "
+          f"{d_fit['exponent_err']:.2f} ({d_fit['points']} runs; D is the MSD slope of the "
+          "displacements about the local mean flow, `analysis.physics.diffusion`). An exponent of 1 means a "
+          "Peclet number v D_grain / D independent of the stroke.")
+    if creeping:
+        answers.append(f"strokes of {', '.join(f'{a * 1e3:g}' for a in creeping)} mm still creep after "
+                       f"{int(sweep['n_cycles'].min())} cycles")
+    doc.finding(f"Scaling with the stroke ({sw['amplitude_m'].min() * 1e3:g} to "
+                f"{sw['amplitude_m'].max() * 1e3:g} mm, x0/h0 = {sw['amplitude_m'].min() / h0:.3f} to "
+                f"{sw['amplitude_m'].max() / h0:.3f}): " + "; ".join(answers)
+                + (f". Diffusion against convection: D_xx ~ speed^{d_fit['exponent']:.2f} +/- "
+                   f"{d_fit['exponent_err']:.2f} ({_verdict(d_fit['exponent'], d_fit['exponent_err'], (1, 2))})."
+                   if np.isfinite(d_fit["exponent_err"]) else "."))
+
+
+def localisation_section(doc: "Doc", ctx: Context) -> None:
+    doc.h3("Does bulk convection replace localised flow where the theory has no cyclic solution?")
+    compare = ctx.ref[ctx.ref["initial_slope_deg"] == 0]
+    if compare["setting"].nunique() < 2:
+        return
+    shares = pd.DataFrame({s: {**{f"share_{k}": g[f"share_{k}"].mean() for k in ("wall", "surface", "bulk")},
+                               **{f"share_{k}_sem": _sem(g[f"share_{k}"]) for k in ("wall", "surface", "bulk")}}
+                           for s, g in compare.groupby("setting", sort=False)}).T
+    doc.figure(rf.regions_figure(shares), "regions.png",
+               "Share of the mean flow in the wall layer, the surface layer and the bulk (steady "
+               "window), per setting at the largest stroke", compare)
+    rows = []
+    for s, g in compare.groupby("setting", sort=False):
+        mat = ctx.materials.get(bool(g["base_material"].iloc[0]))
+        t = mat["theory"] if mat else None
+        cyc = "" if t is None else ("none" if t["cyclic_reason"] else f"{t['beta_cyclic_deg']:.1f} deg")
+        rows.append([s, f"{mat['phi']:.1f}" if mat else "", cyc, _pm(g["share_bulk"]),
+                     _pm(g["speed_bulk"] * 1e3), _pm(g["speed_surface"] * 1e3), _pm(g["beta_steady_deg"])])
+    doc.table(["setting", "phi (deg), calibrated", "beta_cyclic", "bulk share", "bulk speed (mm/cycle)",
+               "surface speed (mm/cycle)", "steady beta (deg)"], rows)
+    high = ctx.materials.get(False)
+    if not (high and ctx.base):
+        return
+    a = compare[compare["setting"] == ctx.base["setting"]]["share_bulk"].dropna()
+    b = compare[compare["setting"] == high["setting"]]["share_bulk"].dropna()
+    if len(a) < 2 or len(b) < 2:
+        return
+    test = stats.ttest_ind(b, a, equal_var=False)
+    t = high["theory"]
+    edge = 2 * high["phi"] + high["phi_w"]
+    domain = (f"2 phi + phi_w = {edge:.0f} deg, " + ("outside the domain of the cyclic solution"
+                                                    if t and t["cyclic_reason"] else
+                                                    f"{90 - edge:.0f} deg inside the domain of the cyclic solution"))
+    text = (f"Bulk share at phi = {_angle(high)} deg, phi_w = "
+            f"{high['phi_w']:g} deg ({domain}): {_pm(b)}, against {_pm(a)} at phi = "
+            f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
+            f"{len(b)} and {len(a)} runs).")
+    doc.p(text)
+    doc.finding("Localised or bulk flow: " + text)
+
+
+def cost_section(doc: "Doc", ctx: Context) -> None:
+    doc.h2("Cost")
+    runs = ctx.runs
+    wall = pd.to_numeric(runs["wall_s"], errors="coerce")
+    rate = pd.to_numeric(runs["particle_steps_per_s"], errors="coerce").median()
+    doc.p(f"Measured: {len(runs)} runs took {wall.sum() / 3600:.2f} core-hours of LIGGGHTS (median "
+          f"{wall.median():.0f} s per run, {rate:.3g} particle-steps/s per core, while the machine "
+          "ran other work too).")
+    for label, (n, steps) in doc.m.projections.items():
+        doc.p(f"{label}: {n} runs, about {steps:.3g} particle-steps (grain count estimated from the "
+              f"scene), i.e. about {steps / rate / 3600:.3g} core-hours at that rate.")
+
+
+def _starts(ctx: Context) -> pd.DataFrame:
+    ref = ctx.ref
+    return ref[ref["base_material"] & (ref["lid_kg"] == 0)]
+
+
+# ---------------------------------------------------------------------------------------------
+# numbers as text
+
+def _sem(values) -> float:
+    v = pd.Series(values, dtype=float).dropna()
+    return float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
+
+
+def _pm(values) -> str:
+    v = pd.Series(values, dtype=float).dropna()
+    if v.empty:
+        return "n/a"
+    if len(v) == 1:
+        return f"{v.iloc[0]:.3g}"
+    return f"{v.mean():.3g} +/- {_sem(v):.2g}"
+
+
+def _angle(mat) -> str:
+    """A calibrated phi with its SE, or alone (one run)."""
+    err = mat["phi_err"]
+    return f"{mat['phi']:.1f} +/- {err:.2g}" if np.isfinite(err) else f"{mat['phi']:.1f} (one run)"
+
+
+def _num(d, key, digits) -> str:
+    return "" if d is None or d.get(key) is None else f"{d[key]:.{digits}f}"
+
+
+def _negative(values) -> str:
+    v = pd.Series(values, dtype=float).dropna()
+    return f"{int((v < 0).sum())} of {len(v)}"
+
+
+def _sigmas(values, target) -> str:
+    """How far an ensemble mean is from a target, in its SEs."""
+    v = pd.Series(values, dtype=float).dropna()
+    se = _sem(v)
+    if not np.isfinite(se) or se == 0:
+        return f"{v.mean() - target:+.1f} deg from it"
+    return f"{(v.mean() - target) / se:+.1f} SE from it"
+
+
+def _verdict(value, err, targets) -> str:
+    """Which target exponents a measured one is consistent with (within 2 SE)."""
+    if not (np.isfinite(value) and np.isfinite(err) and err > 0):
+        return "no error estimate"
+    parts = [f"{'consistent with' if abs(value - t) <= 2 * err else 'excludes'} {t} "
+             f"({abs(value - t) / err:.1f} SE)" for t in targets]
+    return ", ".join(parts)
+
+
+# ---------------------------------------------------------------------------------------------
+# the document
+
+class Doc:
+    """Markdown lines, the summary's findings, and figures with their provenance."""
+
+    def __init__(self, m: Measured, fig_dir: Path, doc_dir: Path):
+        self.m, self.fig_dir, self.lines, self.findings = m, fig_dir, [], []
+        self.rel = os.path.relpath(fig_dir, doc_dir)
+
+    def h1(self, text):
+        self.lines += [f"# {text}", ""]
+
+    def h2(self, text):
+        self.lines += [f"## {text}", ""]
+
+    def h3(self, text):
+        self.lines += [f"### {text}", ""]
+
+    def p(self, text):
+        self.lines += [text, ""]
+
+    def finding(self, text):
+        self.findings.append(text)
+
+    def table(self, header, rows):
+        self.lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        self.lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+        self.lines.append("")
+
+    def caption(self, runs: pd.DataFrame):
+        self.lines += [self.provenance(runs), ""]
+
+    def figure(self, fig, name: str, title: str, runs: pd.DataFrame):
+        self.fig_dir.mkdir(parents=True, exist_ok=True)
+        path = self.fig_dir / name
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120)
+        self.lines += [f"![{title}]({self.rel}/{name})", "", f"*{title}.* {self.provenance(runs)}", ""]
+
+    def provenance(self, runs: pd.DataFrame) -> str:
+        wall = pd.to_numeric(runs["wall_s"], errors="coerce")
+        return (f"Runs: {len(runs)} ({', '.join(dict.fromkeys(runs['setting']))}; folders under "
+                f"`{self.m.run_folders}/`). Model: {'; '.join(sorted(set(runs['model'])))}. Error: "
+                "SE over seeds; model error in speed-vs-error.md. Cost: "
+                f"{wall.sum():.0f} s of LIGGGHTS in all, median {wall.median():.0f} s per run.")
+
+    def runs_table(self):
+        rows = []
+        for setting, g in self.m.runs.groupby("setting", sort=False):
+            wall = pd.to_numeric(g["wall_s"], errors="coerce")
+            rows.append([setting, len(g), int(g["n_grains"].median()), int(g["n_cycles"].iloc[0]),
+                         int(g["steady_from_cycle"].iloc[0]), f"{wall.median():.0f}",
+                         f"{pd.to_numeric(g['particle_steps_per_s']).median():.2g}", g["model"].iloc[0]])
+        self.h2("The runs")
+        self.table(["setting", "runs", "grains", "cycles", "steady from cycle", "median wall s",
+                    "particle-steps/s", "model"], rows)
+        if self.m.missing:
+            self.p(f"Not measured (not finished): {len(self.m.missing)} runs: "
+                   + ", ".join(f"`{r}`" for r in self.m.missing[:12]) + (" ..." if len(self.m.missing) > 12 else ""))
+
+    def write(self, path: Path):
+        summary = [f"- {f}" for f in self.findings] or ["- (no section had the runs it needs)"]
+        i = self.lines.index(SUMMARY_MARK)
+        lines = self.lines[:i] + summary + self.lines[i + 1:]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, "\n".join(lines).rstrip() + "\n")

@@ -1,0 +1,41 @@
+"""Measure the macroscopic friction angles of a scene's packing, or find the rolling friction for a phi."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..errors import SceneError, UsageError
+from ..flows.calibrate import find_rolling_friction, measure_angles
+from ..scene import load_scene
+
+
+def configure(p) -> None:
+    p.add_argument("scene", help="scene file (TOML); its cycles and lid are ignored")
+    p.add_argument("--seeds", type=int, default=3, help="realisations per measurement (default 3)")
+    p.add_argument("--target-phi", type=float, help="find the rolling friction giving this macroscopic phi (deg)")
+    p.add_argument("--out", type=Path, help="folder of the calibration runs (default runs/<name>-calibration)")
+    p.add_argument("--json", action="store_true")
+
+
+def main(args) -> int:
+    if args.seeds < 1:
+        raise UsageError(f"--seeds = {args.seeds}: must be >= 1")
+    scene = load_scene(args.scene)
+    out = args.out or Path("runs") / f"{scene.name}-calibration"
+    if args.target_phi is not None:
+        if not 0 < args.target_phi < 89:
+            raise SceneError([("--target-phi", args.target_phi, "must be an angle within (0, 89) deg")])
+        result = find_rolling_friction(scene, args.target_phi, out, args.seeds, progress=None)
+    else:
+        result = measure_angles(scene, out, args.seeds, progress=None)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    elif args.target_phi is not None:
+        for h in result["history"]:
+            print(f"rolling friction {h['rolling_friction']:.4f}: phi = {h['phi_deg']:.1f} +/- {h['phi_err_deg'] or 0:.1f} deg")
+        print(f"found rolling_friction = {result['rolling_friction']:.4f}" if result["found"] else result["reason"])
+    else:
+        f = lambda k: f"{result[k]:.1f} +/- {result[k + '_err'] or 0:.1f}" if result[k] is not None else "n/a"
+        print(f"{args.seeds} seeds: phi (force ratio, phi_w = contact wall friction) = {f('phi_from_ratio_deg')} deg; "
+              f"fitted to both forces: phi = {f('phi_deg')} deg, phi_w = {f('phi_w_deg')} deg")
+    return 0

@@ -1,0 +1,71 @@
+"""Calibration: the macroscopic phi and phi_w of a scene's packing, and the contact parameter
+that gives a requested phi.
+
+Each measurement is an ensemble of one-cycle runs differing only by their seed (single runs of a
+small pile scatter by 10-30%): the angles are reported as mean and standard error.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from analysis.io.h5md import load
+from analysis.physics.calibration import measure
+
+from ..runner import run_scene
+from ..scene import Scene, apply_overrides, scene_from_dict
+from .postprocess import ingest_folder
+
+
+def _variant(scene: Scene, **overrides) -> Scene:
+    data = apply_overrides(scene.to_dict(), {"bulldozer.cycles": 1, **overrides})
+    data.pop("lid", None)  # the wedge theory is for a free surface
+    return scene_from_dict(data)
+
+
+def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool | None = False) -> dict:
+    """Run `seeds` one-cycle realisations of `scene` and measure their macroscopic angles."""
+    rows = []
+    for k in range(seeds):
+        s = _variant(scene, **{"model.seed": scene.model.seed + k})
+        folder = Path(out_dir) / f"seed{s.model.seed}"
+        run_scene(s, folder, progress=progress)
+        rows.append(measure(load(ingest_folder(folder))))
+    out = {"runs": rows, "seeds": seeds}
+    for key in ("phi_from_ratio_deg", "phi_deg", "phi_w_deg", "ratio", "P_passive_rel", "P_active_rel"):
+        values = np.array([r[key] for r in rows if r.get(key) is not None], float)
+        out[key] = float(values.mean()) if len(values) else None
+        out[key + "_err"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else None
+    return out
+
+
+def find_rolling_friction(scene: Scene, target_phi_deg: float, out_dir: Path, seeds: int = 3,
+                          bounds: tuple[float, float] = (0.0, 0.3), tol_deg: float = 1.0,
+                          max_iter: int = 8, progress: bool | None = False) -> dict:
+    """Bisect the rolling friction coefficient until the measured phi (from the force ratio,
+    at the scene's wall friction) is within `tol_deg` of the target, or its error bar covers it."""
+    lo, hi = bounds
+    history = []
+
+    def phi_at(mu_r):
+        m = measure_angles(_variant(scene, **{"material.rolling_friction": mu_r}),
+                           Path(out_dir) / f"rolling{mu_r:.4f}", seeds, progress)
+        history.append({"rolling_friction": mu_r, "phi_deg": m["phi_from_ratio_deg"],
+                        "phi_err_deg": m["phi_from_ratio_deg_err"]})
+        return m["phi_from_ratio_deg"], m["phi_from_ratio_deg_err"] or 0.0
+
+    phi_lo, _ = phi_at(lo)
+    phi_hi, _ = phi_at(hi)
+    if not phi_lo <= target_phi_deg <= phi_hi:
+        return {"found": False, "history": history,
+                "reason": f"phi {target_phi_deg} deg is outside [{phi_lo:.1f}, {phi_hi:.1f}] reached by "
+                          f"rolling friction {lo}..{hi}"}
+    for _ in range(max_iter):
+        mid = 0.5 * (lo + hi)
+        phi, err = phi_at(mid)
+        if abs(phi - target_phi_deg) <= max(tol_deg, err):
+            return {"found": True, "rolling_friction": mid, "phi_deg": phi, "phi_err_deg": err, "history": history}
+        lo, hi = (mid, hi) if phi < target_phi_deg else (lo, mid)
+    return {"found": False, "history": history, "reason": f"no convergence in {max_iter} steps"}

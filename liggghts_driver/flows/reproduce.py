@@ -1,0 +1,130 @@
+"""Reproduce the paper: run a reproduction study (liggghts_driver/flows/studies/<scale>.toml) on Dask and write
+a report (Markdown and figures) that compares the simulations with the Coulomb theory and
+answers the paper's open questions with error bars.
+
+The study's runs are sorted into ensembles by what they change (stroke, initial slope, lid,
+material); seeds make the ensembles. The stroke sweep is the flat-start, free-surface runs of
+the base material; the other comparisons are made at the sweep's largest stroke.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.reports.measurements import measure_run
+from analysis.reports.reproduction import Measured, write_report
+
+from ..derived import derive
+from ..runfolder import hdf5_path, read_manifest
+from ..study import DEFAULT_ROOT, Study, load_study, run_study
+from .postprocess import after_run
+
+SCALES = ("small", "paper")
+# A run restarted from another run's settled pile (the study's packing cache) starts without the
+# contacts' tangential history. A test with 4 seeds resolved no effect of it (docs/speed-vs-error.md),
+# but ensembles compared here should not differ by how their piles were made: every run settles
+# its own pile, for about 3% more steps.
+PACKING_CACHE = False
+STUDY_DIR = Path(__file__).resolve().parent / "studies"  # package data
+
+
+def study_file(scale: str) -> Path:
+    return STUDY_DIR / f"{scale}.toml"
+
+
+def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, scheduler=None,
+              run: bool = True, progress=None) -> Path:
+    """Run the study's missing runs (unless run=False), measure the finished ones and write the
+    report (default docs/reproduction.md, figures in docs/figures/reproduction/); return its path."""
+    if run:
+        run_study(study, root, scheduler=scheduler, reuse_packing=PACKING_CACHE, after=after_run, progress=progress)
+    report = Path(report) if report is not None else Path("docs/reproduction.md")
+    write_report(collect(study, root), report)
+    return report
+
+
+def _material(scene) -> tuple:
+    m = scene.material
+    return (m.friction_deg, m.wall_friction_deg, m.rolling_friction)
+
+
+def roles(study: Study) -> pd.DataFrame:
+    """What each run of the study varies: stroke, initial slope, lid mass, material, seed."""
+    rows = []
+    for r in study.runs:
+        s = r.scene
+        rows.append({"run_id": r.id, "amplitude_m": s.bulldozer.amplitude_m,
+                     "initial_slope_deg": s.geometry.initial_slope_deg,
+                     "lid_kg": s.lid.mass_kg if s.lid is not None else 0.0,
+                     "material": _material(s), "seed": s.model.seed,
+                     "friction_deg": s.material.friction_deg,
+                     "wall_friction_deg": s.material.wall_friction_deg,
+                     "rolling_friction": s.material.rolling_friction,
+                     "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
+                     **_model(s)})
+    table = pd.DataFrame(rows)
+    base = Counter(table["material"]).most_common(1)[0][0]
+    table["base_material"] = [m == base for m in table["material"]]
+    flat_free = table["base_material"] & (table["initial_slope_deg"] == 0) & (table["lid_kg"] == 0)
+    table["sweep"] = flat_free
+    ref = table.loc[flat_free, "amplitude_m"].max() if flat_free.any() else table["amplitude_m"].max()
+    table["at_ref"] = np.isclose(table["amplitude_m"], ref)
+    table["setting"] = [_label(r) for r in table.itertuples()]
+    return table
+
+
+def _label(r) -> str:
+    parts = [f"x0 = {r.amplitude_m * 1e3:g} mm"]
+    if r.initial_slope_deg:
+        parts.append(f"start {r.initial_slope_deg:g} deg")
+    if r.lid_kg:
+        parts.append(f"lid {r.lid_kg * 1e3:g} g")
+    if not r.base_material:
+        parts.append(f"contact friction {r.friction_deg:g} deg, rolling {r.rolling_friction:g}, "
+                     f"wall friction {r.wall_friction_deg:g} deg")
+    return ", ".join(parts)
+
+
+def _model(scene) -> dict:
+    """The model and numerics of a scene as text, and its estimated particle-steps."""
+    d = derive(scene)
+    return {"model": f"{scene.model.kind}, E = {scene.material.youngs_modulus_pa:.2g} Pa, "
+                     f"dt = {d.rayleigh_fraction:.2f} t_Rayleigh, T = {scene.bulldozer.period_s:g} s",
+            "particle_steps_estimate": d.particle_steps_estimate}
+
+
+def collect(study: Study, root=DEFAULT_ROOT):
+    """Measure every finished run of the study (`analysis.reports.measurements.measure_run`) into the
+    `analysis.reports.reproduction.Measured` the report is written from."""
+    table = roles(study)
+    study_dir = study.directory(root)
+    rows, per_cycle, analyses, missing = [], {}, {}, []
+    for r in table.itertuples():
+        folder = study_dir / r.run_id
+        manifest = read_manifest(folder) or {}
+        if manifest.get("status") != "done" or not hdf5_path(folder).is_file():
+            missing.append(r.run_id)
+            continue
+        row, cycles, res = measure_run(hdf5_path(folder))
+        rows.append({"run_id": r.run_id, **row})
+        per_cycle[r.run_id], analyses[r.run_id] = cycles, res
+    measured = table.merge(pd.DataFrame(rows), on="run_id", how="inner") if rows else table.iloc[:0]
+    projections = {"This study": (len(table), float(table["particle_steps_estimate"].sum()))}
+    for scale in SCALES:
+        path = study_file(scale)
+        if path.is_file() and path.resolve() != Path(study.path).resolve():
+            other = roles(load_study(path))
+            projections[f"The `{scale}` study (`{_display(path)}`)"] = (
+                len(other), float(other["particle_steps_estimate"].sum()))
+    return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
+                    _display(study_dir), missing, projections)
+
+
+def _display(path: Path) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)

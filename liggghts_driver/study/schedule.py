@@ -1,0 +1,245 @@
+"""Running a study: which runs may start (the first of each packing, then the rest from its
+pile), submitting them to Dask, collecting what ends, and stopping everything on Ctrl-C."""
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..runfolder import SETTLED_FILE, read_manifest
+from ..runner import scene_hash
+from .cluster import open_client
+from .spec import DEFAULT_ROOT, Study, StudyInterrupted, StudyRun
+from .table import write_summary
+from .worker import execute_run, record_outcome, stop_runs
+
+@dataclass(frozen=True)
+class StudyResult:
+    table: Any                      # the summary (pandas DataFrame), one row per run
+    ran: tuple[str, ...]            # runs started by this call
+    skipped: tuple[str, ...]        # runs already done
+
+    @property
+    def failed(self) -> tuple[str, ...]:
+        return tuple(self.table.loc[self.table["status"] != "done", "run_id"])
+
+    @property
+    def post_failed(self) -> tuple[str, ...]:
+        """Runs done in LIGGGHTS whose ingest or analysis failed."""
+        return tuple(self.table.loc[self.table["post_error"].notna(), "run_id"])
+
+
+def _is_done(run: StudyRun, directory: Path, after) -> bool:
+    """As `run_scene` sees it: done for this scene, and post-processed when there is post-processing."""
+    m = read_manifest(directory)
+    return (bool(m) and m.get("status") == "done" and m.get("scene_sha256") == scene_hash(run.scene)
+            and (after is None or "metrics" in m))
+
+
+def _packing_sources(study: Study, study_dir: Path) -> dict[str, Path]:
+    """packing_key -> settled.data of a finished run of the study that filled and settled its pile."""
+    sources = {}
+    for run in study.runs:
+        m = read_manifest(study_dir / run.id)
+        settled = study_dir / run.id / SETTLED_FILE
+        if m and m.get("status") == "done" and not m.get("packing_source") and settled.is_file():
+            sources.setdefault(run.packing_key, settled.resolve())
+    return sources
+
+
+class _Schedule:
+    """Which runs may start now: the first run of each packing key, then the rest from its pile."""
+
+    def __init__(self, todo: list[StudyRun], sources: dict[str, Path], reuse_packing: bool):
+        self.ready: list[tuple[StudyRun, Path | None]] = []
+        self.waiting: dict[str, list[StudyRun]] = {}
+        self.leaders: dict[str, StudyRun] = {}
+        for run in todo:
+            key = run.packing_key
+            if not reuse_packing:
+                self.ready.append((run, None))
+            elif key in sources:
+                self.ready.append((run, sources[key]))
+            elif key in self.leaders:
+                self.waiting.setdefault(key, []).append(run)
+            else:
+                self.leaders[key] = run
+                self.ready.append((run, None))
+
+    def pop_ready(self) -> list[tuple[StudyRun, Path | None]]:
+        out, self.ready = self.ready, []
+        return out
+
+    def finished(self, run: StudyRun, settled: Path | None) -> None:
+        """A leader ended: its followers start from its pile, or the next one leads if it failed."""
+        key = run.packing_key
+        if self.leaders.get(key) is not run:
+            return
+        followers = self.waiting.pop(key, [])
+        if settled is not None and settled.is_file():
+            del self.leaders[key]
+            self.ready += [(f, settled) for f in followers]
+        elif followers:
+            self.leaders[key] = followers[0]
+            self.ready.append((followers[0], None))
+            if followers[1:]:
+                self.waiting[key] = followers[1:]
+        else:
+            del self.leaders[key]
+
+    def cancel(self) -> None:
+        self.ready, self.waiting = [], {}
+
+
+class _Progress:
+    """The study's bar: runs done, failed and running; tqdm's estimate of the time left."""
+
+    def __init__(self, study: Study, total: int, enabled: bool | None):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="run", desc=study.name, dynamic_ncols=True,
+                        disable=None if enabled is None else not enabled)
+        self.done = self.failed = 0
+        self.running: set[str] = set()
+        self.started: set[str] = set()
+
+    def on_event(self, event) -> None:  # from the workers, through the scheduler
+        msg = event[1]
+        if msg["state"] == "started":
+            self.started.add(msg["run"])
+            self.running.add(msg["run"])
+        else:
+            self.running.discard(msg["run"])
+
+    def finished(self, run: StudyRun, status: str, reason: str | None) -> None:
+        self.running.discard(run.id)
+        if status == "done":
+            self.done += 1
+        else:
+            self.failed += 1
+        if reason:
+            self.bar.write(f"{run.id} {status}: {reason}")
+        self.bar.update(1)
+
+    def refresh(self) -> None:
+        self.bar.set_postfix_str(f"done {self.done} failed {self.failed} running {len(self.running)}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str | None = None,
+              reuse_packing: bool = True, after=None, progress: bool | None = None) -> StudyResult:
+    """Run every run of the study not yet done, on the cluster of `study.cluster` (or `scheduler`).
+
+    Finished runs are skipped; a failed run is recorded in its folder and the others go on; Ctrl-C
+    or SIGTERM stops every LIGGGHTS of the study and raises StudyInterrupted once the summary is
+    written. `after` is the post-processing of each run (`run_scene`'s `after`; None for none).
+    """
+    study_dir = study.directory(root).resolve()
+    study_dir.mkdir(parents=True, exist_ok=True)
+    todo = [r for r in study.runs if not _is_done(r, study_dir / r.id, after)]
+    todo_ids = {r.id for r in todo}
+    skipped = tuple(r.id for r in study.runs if r.id not in todo_ids)
+    if not todo:
+        return StudyResult(write_summary(study, root), (), skipped)
+    schedule = _Schedule(todo, _packing_sources(study, study_dir), reuse_packing)
+    bar = _Progress(study, len(todo), progress)
+    previous_term = _raise_on_sigterm()
+    try:
+        with open_client(study.cluster, study.cluster.cores or study.cores_per_run, len(todo), scheduler,
+                         study_dir / "jobs") as (client, cluster, n_workers):
+            _drive(client, cluster, n_workers, study, study_dir, schedule, bar, after)
+    except KeyboardInterrupt:
+        bar.close()
+        write_summary(study, root)
+        raise StudyInterrupted(f"study {study.name} interrupted; its LIGGGHTS runs were stopped "
+                               "(run it again to go on: finished runs are kept)") from None
+    finally:
+        bar.close()
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, previous_term)
+    return StudyResult(write_summary(study, root), tuple(r.id for r in todo), skipped)
+
+
+def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: _Schedule,
+           progress: _Progress, after) -> None:
+    """Submit what the schedule allows, collect what ends, until nothing is left; on Ctrl-C, stop."""
+    from distributed import wait
+
+    token = uuid.uuid4().hex
+    in_flight: dict = {}  # future -> StudyRun
+    batch = cluster is not None and study.cluster.kind != "local"
+    client.subscribe_topic(f"embankment-study-{token}", progress.on_event)
+
+    def submit():
+        for run, packing in schedule.pop_ready():
+            fut = client.submit(execute_run, run.id, run.scene, str(study_dir / run.id),
+                                str(packing) if packing else None, token, after,
+                                key=f"embankment-{run.id}-{token[:8]}", pure=False,
+                                retries=study.cluster.retries, priority=0 if packing else 1)
+            in_flight[fut] = run
+
+    try:
+        submit()
+        last_scale = time.monotonic()
+        while in_flight:
+            try:
+                done = wait(list(in_flight), timeout=1, return_when="FIRST_COMPLETED").done
+            except TimeoutError:
+                done = ()
+            for fut in done:
+                run = in_flight.pop(fut)
+                status, reason = _outcome(fut, run, study_dir)
+                progress.finished(run, status, reason)
+                schedule.finished(run, study_dir / run.id / SETTLED_FILE if status == "done" else None)
+            submit()
+            progress.refresh()
+            if batch and time.monotonic() - last_scale > 10:
+                cluster.scale(jobs=n_workers)  # submits jobs anew for workers that retired or died
+                last_scale = time.monotonic()
+    except KeyboardInterrupt:
+        _stop(client, token, in_flight, progress.started, schedule, study_dir)
+        raise
+
+
+def _outcome(fut, run: StudyRun, study_dir: Path) -> tuple[str, str | None]:
+    """Status and reason of a finished task; a task that raised (retries used up, worker lost)
+    is recorded in its folder here, since no worker could."""
+    if fut.status == "finished":
+        result = fut.result()
+        return result["status"], result["reason"]
+    exc = fut.exception() if fut.status == "error" else None
+    reason = f"{type(exc).__name__}: {exc}" if exc is not None else f"task {fut.status}"
+    m = read_manifest(study_dir / run.id)
+    if not m or m.get("status") in ("running", None):
+        record_outcome(study_dir / run.id, run.scene, "failed", reason)
+    return "failed", (m or {}).get("reason") or reason
+
+
+def _stop(client, token: str, in_flight: dict, started: set[str], schedule: _Schedule, study_dir: Path) -> None:
+    client.cancel(list(in_flight), force=True)
+    schedule.cancel()
+    with contextlib.suppress(Exception):
+        client.run(stop_runs, token, on_error="ignore")
+    for run in in_flight.values():
+        m = read_manifest(study_dir / run.id)
+        # stopped runs end as `running` (their worker died) or `failed` (LIGGGHTS killed)
+        if m is not None and (m.get("status") == "running" or (run.id in started and m.get("status") != "done")):
+            record_outcome(study_dir / run.id, run.scene, "interrupted", "study interrupted")
+
+
+def _raise_on_sigterm():
+    """SIGTERM (e.g. scancel of a study driven from a batch job) stops the study like Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, on_term)

@@ -1,0 +1,286 @@
+"""Parameter studies: a study file expanded into validated scenes, run on Dask, summarised per run.
+
+A study file (TOML) names a base scene and the overrides applied to it, by dotted key:
+
+    base = "../demo.toml"                     # relative to the study file
+    [grid]                                    # every combination (cartesian product)
+    "bulldozer.amplitude_m" = [0.005, 0.01]
+    [[runs]]                                  # explicit override tables, each combined with the grid
+    "material.wall_friction_deg" = 0
+    [cluster]                                 # kind = local | slurm | pbs, workers, cores, memory, ...
+
+Each run lives in `<root>/<study name>/<run id>/`, a run folder of `run_scene`; the id is a readable
+prefix of its overrides plus a hash of the resolved scene, so the same scene keeps its folder.
+Runs sharing a `packing_key` start from the settled pile of the first of them. The summary
+(`study.csv`, `study.parquet`, `study.h5`) is built from the run folders' manifests only.
+
+This module reads and expands the study file; `worker` runs one run in a Dask task, `cluster`
+opens the Dask cluster, `schedule` drives the study, `table` writes its summary.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..errors import InvalidInput, RunInterrupted, SceneError
+from ..runner import packing_key, scene_hash
+from ..scene import NAME_RE, Scene, apply_overrides, scene_from_dict
+
+DEFAULT_ROOT = Path("runs")
+CLUSTER_KINDS = ("local", "slurm", "pbs")
+BATCH_WORKERS = 10  # default number of batch jobs (slurm, pbs) when neither the file nor --workers says
+MAX_LISTED = 40
+
+
+class StudyError(InvalidInput):
+    """An invalid study: problems of the file itself, or of runs whose scene does not validate.
+
+    `problems` holds (run id or None, overrides, key, value, rule) tuples.
+    """
+
+    def __init__(self, problems: list[tuple[str | None, dict, str, object, str]], source: str | None = None):
+        self.problems = problems
+        self.source = source
+        lines = []
+        for run_id, overrides, key, value, rule in problems[:MAX_LISTED]:
+            where = f"run {run_id} ({_overrides_text(overrides)})" if run_id else (source or "study")
+            lines.append(f"{where}: {key} = {value!r}: {rule}")
+        if len(problems) > MAX_LISTED:
+            lines.append(f"... and {len(problems) - MAX_LISTED} more")
+        super().__init__("invalid study, nothing was run\n  " + "\n  ".join(lines))
+
+
+class StudyInterrupted(RunInterrupted):
+    """Ctrl-C or SIGTERM stopped the study; its runs in flight are marked interrupted."""
+
+
+# ---------------------------------------------------------------------------------- the study file
+
+@dataclass(frozen=True)
+class ClusterSpec:
+    """Where the runs go; `[cluster]` of the study file, then the command line."""
+
+    kind: str = "local"
+    workers: int | None = None     # local: worker processes (default: cores of the machine / cores); batch: jobs
+    np: int | None = None          # MPI processes of every run (sets [numerics] np); default the scene's
+    cores: int | None = None       # cores per worker (one LIGGGHTS run at a time); default the largest np
+    memory: str | None = None      # per worker; batch default 2GB
+    walltime: str = "01:00:00"     # batch jobs; workers retire a little before it
+    account: str | None = None
+    queue: str | None = None
+    interface: str | None = None   # network interface of scheduler and workers, e.g. ib0 (batch)
+    retries: int = 2               # for runs whose worker was lost or that raised unexpectedly
+
+
+CLUSTER_RULES = {
+    "kind": (str, lambda v: v in CLUSTER_KINDS, f"must be one of {', '.join(CLUSTER_KINDS)}"),
+    "workers": (int, lambda v: v >= 1, "must be an integer >= 1"),
+    "np": (int, lambda v: 1 <= v <= 1024, "must be an integer within [1, 1024]"),
+    "cores": (int, lambda v: v >= 1, "must be an integer >= 1"),
+    "memory": (str, lambda v: parse_bytes(v) is not None, "must be a size such as \"4GB\""),
+    "walltime": (str, lambda v: walltime_s(v) is not None, "must be HH:MM:SS or D-HH:MM:SS"),
+    "account": (str, lambda v: bool(v), "must be a non-empty string"),
+    "queue": (str, lambda v: bool(v), "must be a non-empty string"),
+    "interface": (str, lambda v: bool(v), "must be a non-empty string"),
+    "retries": (int, lambda v: 0 <= v <= 20, "must be an integer within [0, 20]"),
+}
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    id: str
+    overrides: dict[str, Any]
+    scene: Scene
+
+    @property
+    def packing_key(self) -> str:
+        return packing_key(self.scene)
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    path: Path
+    base: Path
+    runs: tuple[StudyRun, ...]
+    cluster: ClusterSpec
+    duplicates: tuple[str, ...] = ()   # override sets dropped because they resolve to an earlier run's scene
+
+    def directory(self, root: str | Path = DEFAULT_ROOT) -> Path:
+        return Path(root) / self.name
+
+    @property
+    def cores_per_run(self) -> int:
+        return max(r.scene.numerics.np for r in self.runs)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read a study file and expand it into validated runs; raise StudyError listing every problem."""
+    path = Path(path)
+    source = str(path)
+    data = _read_toml(path, source)
+    problems: list = []
+    known = ("name", "base", "grid", "runs", "cluster")
+    for key in data:
+        if key not in known:
+            problems.append((None, {}, key, data[key], f"unknown key or table; known: {', '.join(known)}"))
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        problems.append((None, {}, "name", name, "must be 1-100 characters of letters, digits, '_', '-', '.'"))
+    base_path, base = None, None
+    if not isinstance(data.get("base"), str):
+        problems.append((None, {}, "base", data.get("base"), "is required: the base scene file, relative to the study file"))
+    else:
+        base_path = (path.parent / data["base"]).resolve()
+        try:
+            base = tomllib.loads(base_path.read_text())
+        except OSError as e:
+            problems.append((None, {}, "base", data["base"], f"cannot be read ({base_path}): {e.strerror}"))
+        except tomllib.TOMLDecodeError as e:
+            problems.append((None, {}, "base", data["base"], f"is not valid TOML: {e}"))
+    cluster = _cluster_spec(data.get("cluster", {}), problems)
+    combos = _override_sets(data.get("grid"), data.get("runs"), problems)
+    if problems:
+        raise StudyError(problems, source)
+    runs, duplicates = _expand(base, combos, cluster, problems)
+    if not runs and not problems:
+        problems.append((None, {}, "grid", None, "gives no runs"))
+    elif runs and cluster.cores is not None and cluster.cores < max(r.scene.numerics.np for r in runs):
+        problems.append((None, {}, "cluster.cores", cluster.cores, "must be at least the np of every run"))
+    if problems:
+        raise StudyError(problems, source)
+    return Study(name=name, path=path.resolve(), base=base_path, runs=tuple(runs), cluster=cluster,
+                 duplicates=tuple(duplicates))
+
+
+def _read_toml(path: Path, source: str) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except OSError as e:
+        raise StudyError([(None, {}, "file", source, f"cannot be read: {e.strerror}")], source) from e
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError([(None, {}, "file", source, f"is not valid TOML: {e}")], source) from e
+
+
+def _cluster_spec(raw, problems) -> ClusterSpec:
+    if not isinstance(raw, dict):
+        problems.append((None, {}, "[cluster]", raw, "must be a table"))
+        return ClusterSpec()
+    values = {}
+    for key, value in raw.items():
+        if key not in CLUSTER_RULES:
+            problems.append((None, {}, f"cluster.{key}", value, f"unknown key; known: {', '.join(CLUSTER_RULES)}"))
+            continue
+        kind, check, rule = CLUSTER_RULES[key]
+        if isinstance(value, bool) or not isinstance(value, kind) or not check(value):
+            problems.append((None, {}, f"cluster.{key}", value, rule))
+            continue
+        values[key] = value
+    return ClusterSpec(**values)
+
+
+def flatten(table: dict, prefix: str = "") -> dict[str, Any]:
+    """Dotted keys from nested TOML tables: `[grid.bulldozer] amplitude_m` is `"bulldozer.amplitude_m"`."""
+    out = {}
+    for key, value in table.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, dotted + "."))
+        else:
+            out[dotted] = value
+    return out
+
+
+def _override_sets(grid, runs, problems) -> list[dict[str, Any]]:
+    """[[runs]] x [grid], in file order; one empty set when neither is given (the base alone)."""
+    grid = {} if grid is None else grid
+    runs = [{}] if runs is None else runs
+    if not isinstance(grid, dict):
+        problems.append((None, {}, "[grid]", grid, "must be a table of dotted keys -> lists of values"))
+        return []
+    if not isinstance(runs, list) or not all(isinstance(r, dict) for r in runs):
+        problems.append((None, {}, "[[runs]]", runs, "must be an array of tables of dotted keys -> values"))
+        return []
+    grid = flatten(grid)
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            problems.append((None, {}, f"grid.{key}", values, "must be a non-empty list of values"))
+    runs = [flatten(r) for r in runs]
+    for i, r in enumerate(runs):
+        for key in r:
+            if key in grid:
+                problems.append((None, {}, f"runs[{i}].{key}", r[key], "is also in [grid]: give each key in one place"))
+    if problems:
+        return []
+    keys = list(grid)
+    return [{**r, **dict(zip(keys, combo))} for r in runs for combo in itertools.product(*grid.values())]
+
+
+def _expand(base: dict, combos, cluster: ClusterSpec, problems) -> tuple[list[StudyRun], list[str]]:
+    runs, seen, duplicates = [], {}, []
+    start = apply_overrides(base, {"numerics.np": cluster.np}) if cluster.np is not None else base
+    for overrides in combos:
+        resolved = apply_overrides(start, overrides)
+        try:
+            scene = scene_from_dict(resolved)
+        except SceneError as e:
+            rid = run_id(overrides, _dict_hash(resolved))
+            problems += [(rid, overrides, key, value, rule) for key, value, rule in e.problems]
+            continue
+        digest = scene_hash(scene)
+        if digest in seen:
+            duplicates.append(f"{_overrides_text(overrides)} = {seen[digest]}")
+            continue
+        rid = run_id(overrides, digest)
+        seen[digest] = rid
+        runs.append(StudyRun(id=rid, overrides=overrides, scene=scene))
+    return runs, duplicates
+
+
+def run_id(overrides: dict[str, Any], digest: str) -> str:
+    """`amplitude_m=0.005_wall_friction_deg=10-<10 hex of the scene hash>`; `base-<hash>` without overrides."""
+    parts = [f"{key.rsplit('.', 1)[-1]}={_short(value)}" for key, value in overrides.items()]
+    prefix = re.sub(r"[^A-Za-z0-9._=+-]", "-", "_".join(parts))[:80] or "base"
+    return f"{prefix}-{digest[:10]}"
+
+
+def _short(value) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, (int, str)):
+        return str(value)
+    return json.dumps(value, separators=(",", ":"), sort_keys=True)
+
+
+def _dict_hash(d: dict) -> str:
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _overrides_text(overrides: dict) -> str:
+    return ", ".join(f"{k}={_short(v)}" for k, v in overrides.items()) or "base scene"
+
+
+def parse_bytes(text: str) -> int | None:
+    from dask.utils import parse_bytes
+
+    try:
+        return parse_bytes(text)
+    except (ValueError, TypeError):
+        return None
+
+
+def walltime_s(text: str) -> int | None:
+    m = re.fullmatch(r"(?:(\d+)-)?(\d+):(\d{2}):(\d{2})", text)
+    if not m:
+        return None
+    days, h, mi, s = (int(g or 0) for g in m.groups())
+    total = ((days * 24 + h) * 60 + mi) * 60 + s
+    return total if total > 0 else None
