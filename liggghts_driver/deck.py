@@ -16,6 +16,12 @@ TEMPLATE = "bulldozer.in.j2"
 DECK_FILE = "in.deck"
 WALL_STL = "bulldozer.stl"
 FORCE_FILE = "wall_force.txt"
+CONTACTS_FILE = "contacts.dump"
+WALL_CONTACTS_FILE = "wall_contacts.dump"
+# columns of the contact dumps (output.contacts) as LIGGGHTS 3.8 orders them; analysis/io/contacts.py reads them
+PAIR_CONTACT_COLUMNS = 22
+WALL_CONTACT_COLUMNS = 19
+CONTACT_DELTA_COLUMN = 19
 FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
@@ -132,6 +138,9 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> di
         "fill_file": FILL_FILE, "fill_count": d.lattice_nx * d.lattice_nz,
         "wall_stl": WALL_STL, "strobe_file": strobe_file(scene), "force_file": FORCE_FILE,
         "dump_columns": columns,
+        "contacts": scene.output.contacts, "contacts_file": CONTACTS_FILE, "wall_contacts_file": WALL_CONTACTS_FILE,
+        "pair_contact_columns": PAIR_CONTACT_COLUMNS, "wall_contact_columns": WALL_CONTACT_COLUMNS,
+        "contact_delta_column": CONTACT_DELTA_COLUMN,
         "dump_format_line": _dump_format(columns) if scene.output.dump_format == "text" else "",
     }
 

@@ -129,6 +129,9 @@ class Output:
                                     f"must list columns among {', '.join(DUMP_COLUMNS)}, including {', '.join(REQUIRED_COLUMNS)}"),
                               ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius"])
     force_samples_per_cycle: int = spec(_rule(lambda v: 2 <= v <= 10000 and v % 2 == 0, "must be an even integer within [2, 10000]"), 100)
+    contacts: bool = spec(None, False,
+                          doc="also dump the grain-grain and bulldozer-grain contacts (ids, positions, forces, contact "
+                              "point) at the strobe steps, to contacts.dump and wall_contacts.dump (not with cylinders)")
 
 
 @dataclass(frozen=True)
@@ -179,6 +182,11 @@ def _coerce(key: str, value, annotation: str, problems) -> Any:
     if base == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             problems.append((key, value, "must be an integer"))
+            return None
+        return value
+    if base == "bool":
+        if not isinstance(value, bool):
+            problems.append((key, value, "must be true or false"))
             return None
         return value
     if base == "str":
@@ -274,6 +282,9 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
                          f"grains wider than the plate gap ({m.plate_gap * d_max:g} m) cannot fit between the plates"))
     if m.kind != "cylinders" and m.end_spheres is not None:
         problems.append(("[model] end_spheres", m.end_spheres, "applies to kind = cylinders only"))
+    if m.kind == "cylinders" and scene.output.contacts:
+        problems.append(("[output] contacts", True, "is not available with cylinders: the contacts of a body's "
+                         "spheres are not contacts between grains"))
     if m.kind == "cylinders":
         problems += _cylinder_problems(scene)
     if problems:
@@ -387,7 +398,8 @@ def scene_reference() -> str:
             "- the timestep (given or derived) at most 0.3 of the Rayleigh time of the smallest grain;",
             "  it is then shortened so that a half period is a whole number of steps (the extremes fall on steps);",
             "- the peak wall acceleration x0/2 (2 pi / T)^2 below g;",
-            "- a lid needs a pile longer than the stroke by at least 6 grain diameters, and a flat initial surface.", ""]
+            "- a lid needs a pile longer than the stroke by at least 6 grain diameters, and a flat initial surface;",
+            "- `output.contacts` not with cylinders.", ""]
     return "\n".join(out)
 
 
