@@ -28,7 +28,20 @@ def test_single_contact_integrates_to_the_virial_of_its_force():
     pairs = {"x_i": [ri[0]], "z_i": [ri[1]], "x_j": [rj[0]], "z_j": [rj[1]], "fx": [f[0]], "fz": [f[1]]}
     sigma = contact_stress(grid, pairs)
     virial = np.outer(f, ri - rj).ravel()  # xx, xz, zx, zz
-    np.testing.assert_allclose(_plane_integral(grid, sigma) * T, virial, rtol=1e-3)
+    # within the error of summing the cut kernel over cells of w/4
+    np.testing.assert_allclose(_plane_integral(grid, sigma) * T, virial, rtol=3e-3)
+
+
+def test_one_grain_spreads_as_the_gaussian_kernel():
+    w = 1.0 * D
+    grid = make_grid((0, 0.04), (0, 0.04), diameter_m=D, cell_diameters=0.25, width_diameters=1.0, thickness_m=T)
+    x0, z0, m = 0.0193, 0.0211, 2e-4
+    rho = mass_fields(grid, {"x": [x0], "z": [z0], "vx": [0.0], "vz": [0.0], "mass": [m]})["density_kg_m3"]
+    def g(u):
+        return np.where(np.abs(u) <= 3 * w, np.exp(-0.5 * (u / w) ** 2), 0) / (math.sqrt(2 * math.pi) * w * math.erf(3 / math.sqrt(2)))
+    expected = m * g(grid.z_m - z0)[:, None] * g(grid.x_m - x0)[None, :] / T
+    # the mesh smooths the step of the cut at 3w (1.1% of the peak): within 2% of the peak
+    assert np.abs(rho - expected).max() < 0.02 * expected.max()
 
 
 def test_wall_contact_integrates_to_force_times_branch_from_the_contact_point():
@@ -38,7 +51,7 @@ def test_wall_contact_integrates_to_force_times_branch_from_the_contact_point():
     walls = {"x": [r[0]], "z": [r[1]], "cx": [c[0]], "cz": [c[1]], "fx": [f[0]], "fz": [f[1]]}
     empty = {k: [] for k in ("x_i", "z_i", "x_j", "z_j", "fx", "fz")}
     sigma = contact_stress(grid, empty, walls)
-    np.testing.assert_allclose(_plane_integral(grid, sigma) * T, np.outer(f, r - c).ravel(), rtol=1e-3)
+    np.testing.assert_allclose(_plane_integral(grid, sigma) * T, np.outer(f, r - c).ravel(), rtol=3e-3)
     assert sigma[0].max() > 0  # a wall pushing a grain compresses it along x
 
 

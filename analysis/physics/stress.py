@@ -2,9 +2,9 @@
 
 The coarse-graining follows Goldhirsch (2010) and Weinhart et al. (2012, "From discrete
 particles to continuum fields near a boundary", the MercuryCG method), in the x-z plane of a
-layer of thickness t (m). The kernel phi is a 2D Gaussian of standard deviation w cut at 3w,
-normalised so that its integral over the plane is 1 (units 1/m^2); dividing by t turns the
-areal fields into the 3D fields of the layer:
+layer of thickness t (m). The kernel phi(x, z) = g(x) g(z) is a Gaussian of standard deviation
+w, cut at 3w along each axis, normalised so that its integral over the plane is 1 (units
+1/m^2); dividing by t turns the areal fields into the 3D fields of the layer:
 
     density          rho(r)   = sum_i m_i phi(r - r_i) / t                              kg/m^3
     momentum         p(r)     = sum_i m_i v_i phi(r - r_i) / t                          kg/(m^2 s)
@@ -17,9 +17,12 @@ with f_ij the force on grain i from grain j, r_ij = r_i - r_j (each contact once
 force of a wall on grain i, b_ik = r_i - c_ik the branch from the contact point c_ik to the
 grain centre. Stress is in Pa, compression positive (a repulsive contact gives a positive
 normal stress), sigma_ab = sum f_a branch_b: sigma_xz comes from x forces, sigma_zx from z forces.
-The branch integrals use Gauss-Legendre quadrature; each point of the sum (a grain, or a
-quadrature point of a branch) is spread over the grid cells within 3w of it, as one sparse
-matrix per frame, so a frame costs O(points x cells in the kernel's reach).
+The branch integrals use Gauss-Legendre quadrature. Every point of a sum (a grain, or a
+quadrature point of a branch) is assigned linearly to a mesh of spacing h = w/4, which keeps
+its weight and centroid, and the mesh is smoothed by g at the cell centres, one axis after the
+other (sparse products). The assignment widens a point by h^2/6 in variance, which the
+Gaussian of the smoothing takes off, so a point spreads as phi within about 1% of its peak;
+a frame costs O(points + mesh nodes x kernel reach), not O(points x cells in reach).
 
 Mobilised friction from the principal stresses s1 >= s2 of (sigma_xx, sigma_zz, sigma_xz):
 sin(phi_mob) = (s1 - s2) / (s1 + s2); the failure region is where phi_mob reaches the bulk
@@ -40,6 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 
 CUTOFF_WIDTHS = 3.0  # the Gaussian is cut at this many standard deviations
+MESH_PER_WIDTH = 4  # deposit mesh nodes per kernel width
 GRAIN_COLUMNS = ("x", "z", "vx", "vz", "mass")
 PAIR_COLUMNS = ("x_i", "z_i", "x_j", "z_j", "fx", "fz")
 WALL_COLUMNS = ("x", "z", "cx", "cz", "fx", "fz")
@@ -137,37 +141,83 @@ def _columns(table, names: tuple[str, ...], what: str) -> list[np.ndarray]:
     return out
 
 
-def kernel_matrix(grid: Grid, x: np.ndarray, z: np.ndarray) -> sp.csr_matrix:
-    """Sparse (nz*nx, n) matrix of phi(cell centre - point) in 1/m^2, cells in row-major (z, x) order.
+def _axis_kernel(centres: np.ndarray, nodes: np.ndarray, width_m: float, spacing_m: float) -> sp.csr_matrix:
+    """Sparse (len(centres), len(nodes)) matrix of the 1D Gaussian g(centre - node), in 1/m.
 
-    Points farther than 3w from every cell centre have empty columns; a point near the grid's
-    edge loses the part of its kernel outside the grid.
+    g is cut at 3w and normalised over [-3w, 3w]; its variance is w^2 - h^2/6 (h the node
+    spacing) because the linear assignment to the nodes adds h^2/6: a point spreads by w^2.
     """
-    (dx, dz), w = grid.cell_m, grid.width_m
-    nz, nx = grid.shape
-    reach = CUTOFF_WIDTHS * w
-    norm = 1.0 / (2 * math.pi * w * w * (1 - math.exp(-0.5 * CUTOFF_WIDTHS**2)))
-    kx, kz = int(math.ceil(reach / dx)), int(math.ceil(reach / dz))
-    ix = np.rint((x - grid.x_m[0]) / dx).astype(np.int64)[:, None] + np.arange(-kx, kx + 1)
-    iz = np.rint((z - grid.z_m[0]) / dz).astype(np.int64)[:, None] + np.arange(-kz, kz + 1)
-    ddx = grid.x_m[0] + ix * dx - x[:, None]
-    ddz = grid.z_m[0] + iz * dz - z[:, None]
-    r2 = ddz[:, :, None] ** 2 + ddx[:, None, :] ** 2
-    inside = ((r2 <= reach * reach)
-              & ((iz >= 0) & (iz < nz))[:, :, None] & ((ix >= 0) & (ix < nx))[:, None, :])
-    point, jz, jx = np.nonzero(inside)
-    values = norm * np.exp(-0.5 * r2[point, jz, jx] / (w * w))
-    rows = iz[point, jz] * nx + ix[point, jx]
-    return sp.csr_matrix((values, (rows, point)), shape=(nz * nx, x.size))
+    reach = CUTOFF_WIDTHS * width_m
+    sigma = math.sqrt(width_m**2 - spacing_m**2 / 6)
+    norm = 1.0 / (math.sqrt(2 * math.pi) * sigma * math.erf(reach / (math.sqrt(2) * sigma)))
+    k = int(math.ceil(2 * reach / spacing_m)) + 1
+    cols = np.minimum(np.searchsorted(nodes, centres - reach)[:, None] + np.arange(k), nodes.size - 1)
+    u = centres[:, None] - nodes[cols]
+    values = np.where(np.abs(u) <= reach, norm * np.exp(-0.5 * (u / sigma) ** 2), 0.0)
+    rows = np.broadcast_to(np.arange(centres.size)[:, None], cols.shape)
+    m = sp.csr_matrix((values.ravel(), (rows.ravel(), cols.ravel())), shape=(centres.size, nodes.size))
+    m.sum_duplicates()
+    m.eliminate_zeros()
+    return m
+
+
+@dataclass(frozen=True)
+class _Mesh:
+    """The deposit mesh of a grid: nodes spaced w / MESH_PER_WIDTH, reaching 3w past the grid."""
+
+    x0: float
+    z0: float
+    h: float
+    nx: int
+    nz: int
+    kx: sp.csr_matrix  # (grid nx, mesh nx)
+    kz: sp.csr_matrix  # (grid nz, mesh nz)
+
+
+def _mesh(grid: Grid) -> _Mesh:
+    h = grid.width_m / MESH_PER_WIDTH
+    pad = CUTOFF_WIDTHS * grid.width_m + h
+    axes = []
+    for centres in (grid.x_m, grid.z_m):
+        lo = centres[0] - pad
+        n = int(math.ceil((centres[-1] + pad - lo) / h)) + 1
+        axes.append((lo, n, _axis_kernel(centres, lo + h * np.arange(n), grid.width_m, h)))
+    (x0, nx, kx), (z0, nz, kz) = axes
+    return _Mesh(x0, z0, h, nx, nz, kx, kz)
+
+
+def _assign(mesh: _Mesh, x: np.ndarray, z: np.ndarray) -> sp.csr_matrix:
+    """Linear (cloud-in-cell) assignment of points to the mesh nodes: (mesh nz * nx, n); each
+    column sums to 1, or to 0 for a point off the mesh (too far to reach the grid)."""
+    fx, fz = (x - mesh.x0) / mesh.h, (z - mesh.z0) / mesh.h
+    ix, iz = np.floor(fx).astype(np.int64), np.floor(fz).astype(np.int64)
+    ax, az = fx - ix, fz - iz
+    on = (ix >= 0) & (ix < mesh.nx - 1) & (iz >= 0) & (iz < mesh.nz - 1)
+    ix, iz = np.where(on, ix, 0), np.where(on, iz, 0)
+    node = iz * mesh.nx + ix
+    rows = np.stack([node, node + 1, node + mesh.nx, node + mesh.nx + 1], axis=1)
+    values = np.stack([(1 - az) * (1 - ax), (1 - az) * ax, az * (1 - ax), az * ax], axis=1) * on[:, None]
+    # four nodes per point, column by column: built as CSC directly, with no sort
+    return sp.csc_matrix((values.ravel(), rows.ravel(), np.arange(0, 4 * x.size + 1, 4)),
+                         shape=(mesh.nz * mesh.nx, x.size))
 
 
 def _spread(grid: Grid, x, z, weights: np.ndarray) -> np.ndarray:
-    """sum_p weights[p, c] phi(r - r_p) / t on the grid: (c, nz, nx)."""
+    """sum_p weights[p, c] phi(r - r_p) / t on the grid: (c, nz, nx).
+
+    The points are assigned to a fine mesh (linear weights keep each point's total and
+    centroid), then the mesh is smoothed by the separable Gaussian at the grid's cell centres:
+    two sparse products per frame instead of a kernel evaluation per point and cell.
+    """
     nz, nx = grid.shape
+    c = weights.shape[1]
     if x.size == 0:
-        return np.zeros((weights.shape[1], nz, nx))
-    fields = kernel_matrix(grid, x, z) @ weights
-    return np.ascontiguousarray(fields.T).reshape(-1, nz, nx) / grid.thickness_m
+        return np.zeros((c, nz, nx))
+    mesh = _mesh(grid)
+    on_mesh = np.asarray(_assign(mesh, x, z) @ weights).reshape(mesh.nz, mesh.nx, c)
+    along_x = mesh.kx @ on_mesh.transpose(1, 0, 2).reshape(mesh.nx, mesh.nz * c)  # (nx, mesh nz * c)
+    along_z = mesh.kz @ along_x.reshape(nx, mesh.nz, c).transpose(1, 0, 2).reshape(mesh.nz, nx * c)
+    return np.asarray(along_z).reshape(nz, nx, c).transpose(2, 0, 1) / grid.thickness_m
 
 
 def _branch_stress(grid: Grid, x, z, bx, bz, fx, fz) -> np.ndarray:
@@ -186,11 +236,13 @@ def contact_stress(grid: Grid, pairs, walls=None) -> np.ndarray:
     """Contact stress (grain-grain and, with `walls`, the boundary term), compression positive:
     (4, nz, nx) in Pa, components xx, xz, zx, zz."""
     xi, zi, xj, zj, fx, fz = _columns(pairs, PAIR_COLUMNS, "pairs")
-    out = _branch_stress(grid, xi, zi, xi - xj, zi - zj, fx, fz)
+    x, z, bx, bz = xi, zi, xi - xj, zi - zj
     if walls is not None:
-        x, z, cx, cz, wfx, wfz = _columns(walls, WALL_COLUMNS, "walls")
-        out += _branch_stress(grid, x, z, x - cx, z - cz, wfx, wfz)
-    return out
+        wx, wz, cx, cz, wfx, wfz = _columns(walls, WALL_COLUMNS, "walls")
+        x, z, bx, bz = np.concatenate([x, wx]), np.concatenate([z, wz]), np.concatenate([bx, wx - cx]), \
+            np.concatenate([bz, wz - cz])
+        fx, fz = np.concatenate([fx, wfx]), np.concatenate([fz, wfz])
+    return _branch_stress(grid, x, z, bx, bz, fx, fz)
 
 
 def mass_fields(grid: Grid, grains) -> dict[str, np.ndarray]:
