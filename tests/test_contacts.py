@@ -105,6 +105,25 @@ TINY = {
 }
 
 
+@pytest.mark.parametrize("on", [True, False])
+def test_the_deck_dumps_contacts_at_the_strobe_steps_only_when_asked(on):
+    from liggghts_driver.deck import CONTACTS_FILE, WALL_CONTACTS_FILE, render_deck
+    from liggghts_driver.scene import scene_from_dict
+
+    scene = copy.deepcopy(TINY)
+    scene["output"]["contacts"] = on
+    deck = render_deck(scene_from_dict(scene))
+    lines = [line.split() for line in deck.splitlines()]
+    dumps = {words[1]: words for words in lines if words[:1] == ["dump"] and "local" in words}
+    if not on:
+        assert dumps == {} and "wall/gran/local" not in deck
+        return
+    assert dumps["contacts"][3:6] == ["local", "${nhalf}", CONTACTS_FILE]
+    assert dumps["wallcontacts"][3:6] == ["local", "${nhalf}", WALL_CONTACTS_FILE]
+    assert len(dumps["contacts"]) - 6 == len(PAIR_COLUMNS)
+    assert len(dumps["wallcontacts"]) - 6 == len(WALL_COLUMNS)
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     from liggghts_driver.runner import run_scene
@@ -158,3 +177,17 @@ def test_bulldozer_contact_forces_sum_to_the_stress_module_push(tiny_run):
         assert (t["x"] > wall_x).all() and (t["mesh"] == 0).all()
         checked += 1
     assert checked >= 2
+
+
+@pytest.mark.liggghts
+def test_writing_contacts_leaves_the_run_unchanged(tiny_run, tmp_path):
+    from liggghts_driver.runner import run_scene
+    from liggghts_driver.scene import scene_from_dict
+
+    plain = copy.deepcopy(TINY)
+    plain["output"]["contacts"] = False
+    out = tmp_path / "plain"
+    assert run_scene(scene_from_dict(plain), out)["status"] == "done"
+    assert not (out / "contacts.dump").exists()
+    assert (out / "strobe.dump").read_bytes() == (tiny_run / "strobe.dump").read_bytes()
+    assert (out / "wall_force.txt").read_bytes() == (tiny_run / "wall_force.txt").read_bytes()

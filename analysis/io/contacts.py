@@ -21,7 +21,11 @@ Facts checked on Debian's LIGGGHTS 3.8.0 (a 152-grain in-plane pile, one cycle):
   for walls, so the deck leaves it out. Primitive walls (floor, far wall, plates) are not
   covered: `wall/gran/local` reads the mesh wall fix only and warns about the others.
 - The sum of the wall rows' x force at a strobe step equals the stress module's P in
-  `wall_force.txt` at the same step (0.06635 N against 0.06635 N at the pushed extreme).
+  `wall_force.txt` at the same step within 0.2% (0.11156 N against 0.11156 N at the pushed
+  extreme of a 509-grain pile); their z force matched Fz in that run, not in a 152-grain one
+  (0.0019 N against 0.0015 N).
+- Writing the contacts does not change the run: strobe dump and wall force are bit-identical
+  with and without them.
 - Values are written with LIGGGHTS' default `%g` (6 significant digits).
 
 HDF5 layout, under `/contacts/<kind>` with kind `pair` or `wall`:
