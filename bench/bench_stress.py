@@ -14,13 +14,14 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
+import argparse
+import math
+import statistics
+import time
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from analysis.physics.stress import coarse_grain_frames, make_grid  # noqa: E402
+from analysis.physics.stress import coarse_grain_frames, make_grid
 
 D_M = 0.004
 THICKNESS_M = 0.004
@@ -28,7 +29,7 @@ THICKNESS_M = 0.004
 
 def synthetic_frames(n_grains: int, n_contacts: int, n_frames: int, seed: int = 7):
     rng = np.random.default_rng(seed)
-    nz = max(2, int(round(np.sqrt(n_grains * 0.4))))
+    nz = max(2, round(math.sqrt(n_grains * 0.4)))
     nx = int(np.ceil(n_grains / nz))
     ix, iz = np.divmod(np.arange(n_grains), nz)
     mass = np.full(n_grains, 1100.0 * np.pi * (D_M / 2) ** 2 * THICKNESS_M)

@@ -8,8 +8,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.io.contacts import (PAIR_COLUMNS, PAIR_TABLE_COLUMNS, WALL_COLUMNS, ContactDumpError,
-                                  iter_contact_dump, read_contact_dump, read_contacts_h5, write_contacts_h5)
+from analysis.io.contacts import (
+    PAIR_COLUMNS,
+    PAIR_TABLE_COLUMNS,
+    WALL_COLUMNS,
+    ContactDumpError,
+    iter_contact_dump,
+    read_contact_dump,
+    read_contacts_h5,
+    write_contacts_h5,
+)
 
 
 def _write_dump(path, frames: dict[int, np.ndarray], ncol: int, name: str = "c_contacts") -> None:

@@ -8,9 +8,19 @@ import math
 import numpy as np
 import pytest
 
-from analysis.physics.stress import (FIELDS, Grid, StressInputError, coarse_grain_frame, coarse_grain_frames,
-                                     contact_stress, failure_region, make_grid, mass_fields,
-                                     mobilised_friction_deg, principal_stresses)
+from analysis.physics.stress import (
+    FIELDS,
+    Grid,
+    StressInputError,
+    coarse_grain_frame,
+    coarse_grain_frames,
+    contact_stress,
+    failure_region,
+    make_grid,
+    mass_fields,
+    mobilised_friction_deg,
+    principal_stresses,
+)
 
 D = 0.004  # grain diameter (m)
 T = 0.004  # layer thickness (m)

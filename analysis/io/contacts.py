@@ -43,10 +43,9 @@ column, "1" for ids). Any HDF5 tool reads a frame as a table: `f["/contacts/pair
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import h5py
 import numpy as np

@@ -21,7 +21,7 @@ The branch integrals use Gauss-Legendre quadrature. Every point of a sum (a grai
 quadrature point of a branch) is assigned linearly to a mesh of spacing h = w/4, which keeps
 its weight and centroid, and the mesh is smoothed by g at the cell centres, one axis after the
 other (sparse products). The assignment widens a point by h^2/6 in variance, which the
-Gaussian of the smoothing takes off, so a point spreads as phi within about 1% of its peak;
+Gaussian of the smoothing takes off, so a point spreads as phi within 1-2% of its peak;
 a frame costs O(points + mesh nodes x kernel reach), not O(points x cells in reach).
 
 Mobilised friction from the principal stresses s1 >= s2 of (sigma_xx, sigma_zz, sigma_xz):
@@ -36,7 +36,7 @@ Columns expected (DataFrames, dicts of arrays or structured arrays; SI):
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,7 +122,7 @@ def make_grid(x_range_m: tuple[float, float], z_range_m: tuple[float, float], *,
     for name, (lo, hi) in (("x_range_m", x_range_m), ("z_range_m", z_range_m)):
         if not (math.isfinite(lo) and math.isfinite(hi) and hi - lo >= cell):
             raise StressInputError(f"{name} = ({lo}, {hi}): must be finite and span at least one cell ({cell:g} m)")
-        n = int(math.floor((hi - lo) / cell + 1e-9))
+        n = math.floor((hi - lo) / cell + 1e-9)
         axes.append(lo + cell * (np.arange(max(n, 2)) + 0.5))
     return Grid(axes[0], axes[1], width, _check_positive("thickness_m", thickness_m), quadrature_points)
 
@@ -150,7 +150,7 @@ def _axis_kernel(centres: np.ndarray, nodes: np.ndarray, width_m: float, spacing
     reach = CUTOFF_WIDTHS * width_m
     sigma = math.sqrt(width_m**2 - spacing_m**2 / 6)
     norm = 1.0 / (math.sqrt(2 * math.pi) * sigma * math.erf(reach / (math.sqrt(2) * sigma)))
-    k = int(math.ceil(2 * reach / spacing_m)) + 1
+    k = math.ceil(2 * reach / spacing_m) + 1
     cols = np.minimum(np.searchsorted(nodes, centres - reach)[:, None] + np.arange(k), nodes.size - 1)
     u = centres[:, None] - nodes[cols]
     values = np.where(np.abs(u) <= reach, norm * np.exp(-0.5 * (u / sigma) ** 2), 0.0)
@@ -180,13 +180,13 @@ def _mesh(grid: Grid) -> _Mesh:
     axes = []
     for centres in (grid.x_m, grid.z_m):
         lo = centres[0] - pad
-        n = int(math.ceil((centres[-1] + pad - lo) / h)) + 1
+        n = math.ceil((centres[-1] + pad - lo) / h) + 1
         axes.append((lo, n, _axis_kernel(centres, lo + h * np.arange(n), grid.width_m, h)))
     (x0, nx, kx), (z0, nz, kz) = axes
     return _Mesh(x0, z0, h, nx, nz, kx, kz)
 
 
-def _assign(mesh: _Mesh, x: np.ndarray, z: np.ndarray) -> sp.csr_matrix:
+def _assign(mesh: _Mesh, x: np.ndarray, z: np.ndarray) -> sp.csc_matrix:
     """Linear (cloud-in-cell) assignment of points to the mesh nodes: (mesh nz * nx, n); each
     column sums to 1, or to 0 for a point off the mesh (too far to reach the grid)."""
     fx, fz = (x - mesh.x0) / mesh.h, (z - mesh.z0) / mesh.h
