@@ -199,3 +199,16 @@ def test_writing_contacts_leaves_the_run_unchanged(tiny_run, tmp_path):
     assert not (out / "contacts.dump").exists()
     assert (out / "strobe.dump").read_bytes() == (tiny_run / "strobe.dump").read_bytes()
     assert (out / "wall_force.txt").read_bytes() == (tiny_run / "wall_force.txt").read_bytes()
+
+
+def test_contacts_are_refused_for_cylinders():
+    from liggghts_driver.errors import SceneError
+    from liggghts_driver.scene import scene_from_dict
+
+    scene = copy.deepcopy(TINY)
+    scene["model"] = {"kind": "cylinders", "seed": 3}
+    with pytest.raises(SceneError, match=r"\[output\] contacts"):
+        scene_from_dict(scene)
+    scene["output"]["contacts"] = "yes"
+    with pytest.raises(SceneError, match="must be true or false"):
+        scene_from_dict(scene)
