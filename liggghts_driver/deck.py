@@ -10,10 +10,15 @@ import numpy as np
 from . import derived as dv
 from .derived import Derived, cylinder_layout, derive, next_prime
 from .errors import InvalidInput
-from .runfolder import FILL_FILE, FORCE_FILE, PACKING_FILE, SETTLED_FILE, WALL_STL, force_columns, strobe_file
+from .runfolder import (CONTACTS_FILE, FILL_FILE, FORCE_FILE, PACKING_FILE, SETTLED_FILE, WALL_CONTACTS_FILE,
+                        WALL_STL, force_columns, strobe_file)
 from .scene import Scene
 
 TEMPLATE = "bulldozer.in.j2"
+# columns of the contact dumps (output.contacts) as LIGGGHTS 3.8 orders them; analysis/io/contacts.py reads them
+PAIR_CONTACT_COLUMNS = 22
+WALL_CONTACT_COLUMNS = 19
+CONTACT_DELTA_COLUMN = 19
 TRIANGLE_ORDER = 15  # odd harmonics kept in the triangle wave (1, 3, ..., 29)
 # cylinders: LIGGGHTS' timestep check rates the small rim spheres as free spheres; they move with
 # the body's mass, so its warning is raised from this fraction of their Rayleigh time instead of 0.25
@@ -124,6 +129,9 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> di
         "wall_stl": WALL_STL, "strobe_file": strobe_file(scene.output.dump_format), "force_file": FORCE_FILE,
         "force_columns": force_columns(scene.lid is not None), "gravity_m_s2": dv.GRAVITY_M_S2,
         "dump_columns": columns,
+        "contacts": scene.output.contacts, "contacts_file": CONTACTS_FILE, "wall_contacts_file": WALL_CONTACTS_FILE,
+        "pair_contact_columns": PAIR_CONTACT_COLUMNS, "wall_contact_columns": WALL_CONTACT_COLUMNS,
+        "contact_delta_column": CONTACT_DELTA_COLUMN,
         "dump_format_line": _dump_format(columns) if scene.output.dump_format == "text" else "",
     }
 

@@ -9,6 +9,8 @@ A run folder holds everything of one run (the table in README.md says what each 
     screen.txt        LIGGGHTS' screen output; log.liggghts its log
     strobe.dump       grains at both extremes of every cycle (strobe.bin when binary)
     wall_force.txt    `FORCE_COLUMNS` (and `LID_COLUMNS` with a lid) through every cycle
+    contacts.dump     with output.contacts: grain-grain contacts at the strobe steps (`dump
+                      local`), wall_contacts.dump those of the bulldozer
     manifest.json     what ran, how it ended and what it cost
     <folder name>.h5  the H5MD file of the run (`embankment ingest`), with /analysis
     figures/, vtk/    the analysis' figures, the VTK series for ParaView
@@ -29,6 +31,8 @@ LOG_FILE = "log.liggghts"
 DECK_FILE = "in.deck"
 WALL_STL = "bulldozer.stl"
 FORCE_FILE = "wall_force.txt"
+CONTACTS_FILE = "contacts.dump"            # output.contacts: grain-grain contacts at the strobe steps
+WALL_CONTACTS_FILE = "wall_contacts.dump"  # and the bulldozer's contacts
 FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
@@ -62,7 +66,8 @@ def output_files(scene) -> dict[str, str]:
     """The manifest's `files`: what each output of the run is called."""
     return {"deck": DECK_FILE, "fill": FILL_FILE, "settled": SETTLED_FILE, "wall_stl": WALL_STL,
             "log": LOG_FILE, "screen": SCREEN_FILE, "strobe": strobe_file(scene.output.dump_format),
-            "wall_force": FORCE_FILE, "scene": SCENE_FILE}
+            "wall_force": FORCE_FILE, "scene": SCENE_FILE,
+            **({"contacts": CONTACTS_FILE, "wall_contacts": WALL_CONTACTS_FILE} if scene.output.contacts else {})}
 
 
 @contextlib.contextmanager
