@@ -219,3 +219,45 @@ def to_newtons(P, density_kg_m3, h0_m, thickness_m, gravity_m_s2: float = STANDA
         _check(name, arr, ~(np.isfinite(arr) & (arr > 0)), "must be a finite number > 0")
     return _scalar_or_array(np.asarray(P, dtype=float) * density_kg_m3 * gravity_m_s2
                             * np.asarray(h0_m, dtype=float) ** 2 / 2 * thickness_m)
+
+
+def wedge_reach(alpha_deg, beta_deg, h0_m):
+    """Horizontal distance (m) from the wall's face at which the failure plane z = x tan(alpha)
+    through the wall's foot meets the free surface z = h0 + x tan(beta): h0 / (tan alpha - tan beta).
+    """
+    beta = _as_deg("beta_deg", beta_deg)
+    _check("beta_deg", beta, np.abs(beta) >= 90, "must lie within (-90, 90) degrees")
+    alpha = _alpha(alpha_deg, beta)
+    h0 = np.asarray(h0_m, dtype=float)
+    _check("h0_m", h0, ~(np.isfinite(h0) & (h0 > 0)), "must be a finite height > 0 in m")
+    a, b = np.radians(np.broadcast_arrays(alpha, beta))
+    return _scalar_or_array(h0 / (np.tan(a) - np.tan(b)))
+
+
+@dataclass(frozen=True)
+class BoxCheck:
+    """Whether a box of length `length_m` holds the cyclic wedge; the numbers are None (and
+    `reason` says why) when (phi, phi_w) has no cyclic solution."""
+    holds: bool | None
+    length_m: float
+    length_needed_m: float | None  # the wall's pushed face (the stroke) plus the wedge's reach
+    alpha_deg: float | None
+    beta_deg: float | None
+    reason: str | None = None
+
+
+def box_holds_cyclic_wedge(length_m: float, h0_m: float, phi_deg: float, phi_w_deg: float,
+                           stroke_m: float = 0.0) -> BoxCheck:
+    """Does the failure plane at alpha_cyclic meet the surface at beta_cyclic before the far wall?
+
+    The wall's face is at x = stroke_m at the pushed extreme, so the box needs
+    stroke_m + wedge_reach(alpha_cyclic, beta_cyclic, h0_m) from the wall's rest position.
+    """
+    for name, v in (("length_m", length_m), ("h0_m", h0_m)):
+        _check(name, v, not (np.isfinite(v) and v > 0), "must be a finite length > 0 in m")
+    _check("stroke_m", stroke_m, not (np.isfinite(stroke_m) and stroke_m >= 0), "must be a finite length >= 0 in m")
+    sol = cyclic_solution(phi_deg, phi_w_deg)
+    if sol.alpha_deg is None:
+        return BoxCheck(None, float(length_m), None, None, None, sol.reason)
+    need = float(stroke_m + wedge_reach(sol.alpha_deg, sol.beta_deg, h0_m))
+    return BoxCheck(bool(need <= length_m), float(length_m), need, sol.alpha_deg, sol.beta_deg)
