@@ -19,6 +19,7 @@ FORCE_FILE = "wall_force.txt"
 FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
+FLOOR_FILE = "floor.dump"  # the fixed floor row at the start and the end of the cycles
 TRIANGLE_ORDER = 15  # odd harmonics kept in the triangle wave (1, 3, ..., 29)
 # cylinders: LIGGGHTS' timestep check rates the small rim spheres as free spheres; they move with
 # the body's mass, so its warning is raised from this fraction of their Rayleigh time instead of 0.25
@@ -81,10 +82,11 @@ def cylinders_context(scene: Scene, d: Derived) -> dict:
     L = lay["length_m"]
     seed = d.seeds[1]
     sizes = []
-    total = sum(s["mass_kg"] for s in lay["sizes"])
+    total = sum(s["number_fraction"] * s["mass_kg"] for s in lay["sizes"])
     for s in lay["sizes"]:
         seed = next_prime(seed + 1)
-        sizes.append({**s, "seed": seed, "mass_fraction": s["mass_kg"] / total,  # LIGGGHTS takes mass fractions: these give equal numbers
+        # LIGGGHTS takes mass fractions: these give the classes' number fractions
+        sizes.append({**s, "seed": seed, "mass_fraction": s["number_fraction"] * s["mass_kg"] / total,
                       "inertia": [f"{v:.10g}" for v in s["inertia"]]})
     dist_seed = next_prime(seed + 1)
     insert_seed = next_prime(dist_seed + 1)
@@ -129,7 +131,7 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> di
         "sin_slope": math.sin(math.radians(scene.geometry.initial_slope_deg)),
         "cos_slope": math.cos(math.radians(scene.geometry.initial_slope_deg)), "motion": motion_command(scene),
         "packing": packing, "packing_file": PACKING_FILE, "settled_file": SETTLED_FILE,
-        "fill_file": FILL_FILE, "fill_count": d.lattice_nx * d.lattice_nz,
+        "fill_file": FILL_FILE, "fill_count": d.fill_count, "floor_file": FLOOR_FILE,
         "wall_stl": WALL_STL, "strobe_file": strobe_file(scene), "force_file": FORCE_FILE,
         "dump_columns": columns,
         "dump_format_line": _dump_format(columns) if scene.output.dump_format == "text" else "",
@@ -157,32 +159,85 @@ def wall_stl(scene: Scene, d: Derived | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def fill_data(scene: Scene, d: Derived | None = None) -> str:
-    """The initial packing as a LIGGGHTS data file: a square lattice of grains with uniform random
-    diameters D (1 +/- polydispersity), drawn from the scene's seed (the same on any process count).
-    For cylinders, the box alone: multisphere bodies are inserted by the deck."""
-    d = d or derive(scene)
-    if scene.model.kind == "cylinders":
-        (x0, x1), (y0, y1), (z0, z1) = d.box_x_m, d.box_y_m, d.box_z_m
-        return "\n".join([f"LIGGGHTS data file: the box of scene {scene.name} (cylinders are inserted)", "",
-                          "0 atoms", f"{dv.N_TYPES} atom types", "",
-                          f"{x0:.10g} {x1:.10g} xlo xhi", f"{y0:.10g} {y1:.10g} ylo yhi",
-                          f"{z0:.10g} {z1:.10g} zlo zhi"]) + "\n"
+def _diameters(scene: Scene, d: Derived, rng: np.random.Generator) -> np.ndarray:
+    """Every grain's diameter: d_class (1 + polydispersity U(-1, 1)), exactly d.small_count small
+    ones at random places in the list."""
     gr = scene.grains
-    rng = np.random.default_rng(scene.model.seed)
+    n = d.fill_count
+    base = np.full(n, gr.diameter_m)
+    if d.small_count:
+        base[rng.permutation(n)[:d.small_count]] = gr.diameter_m * gr.small_diameter_ratio
+    return base * (1 + gr.polydispersity * rng.uniform(-1, 1, n))
+
+
+def _lattice_positions(d: Derived, rng: np.random.Generator, z_base: float) -> tuple[np.ndarray, np.ndarray]:
     s = d.lattice_spacing_m
     ix, iz = np.meshgrid(np.arange(d.lattice_nx), np.arange(d.lattice_nz), indexing="ij")
-    n = ix.size
-    x = (ix.ravel() + 0.5) * s + rng.uniform(-0.01, 0.01, n) * s
-    z = (iz.ravel() + 0.5) * s
-    y = (rng.uniform(-0.02, 0.02, n) * gr.diameter_m if scene.model.kind == "plates" else np.zeros(n))
-    diam = gr.diameter_m * (1 + gr.polydispersity * rng.uniform(-1, 1, n))
-    density = 1.5 * gr.density_kg_m3 * d.thickness_m / diam
+    x = (ix.ravel() + 0.5) * s + rng.uniform(-0.01, 0.01, ix.size) * s
+    return x, z_base + (iz.ravel() + 0.5) * s
+
+
+def random_placement(diameters_m: np.ndarray, x_range_m: tuple[float, float], z_range_m: tuple[float, float],
+                     rng: np.random.Generator, max_tries_per_grain: int = 2000) -> tuple[np.ndarray, np.ndarray]:
+    """Random sequential addition of disks (largest first) in a rectangle, no two overlapping:
+    each disk lies wholly inside; raises InvalidInput when a disk finds no room."""
+    order = np.argsort(-diameters_m, kind="stable")
+    r = diameters_m / 2
+    cell = diameters_m.max()
+    grid: dict[tuple[int, int], list[int]] = {}
+    x, z = np.full(len(r), np.nan), np.full(len(r), np.nan)
+    for i in order:
+        lo_x, hi_x = x_range_m[0] + r[i], x_range_m[1] - r[i]
+        lo_z, hi_z = z_range_m[0] + r[i], z_range_m[1] - r[i]
+        for _ in range(max_tries_per_grain):
+            cx, cz = rng.uniform(lo_x, hi_x), rng.uniform(lo_z, hi_z)
+            kx, kz = int(cx // cell), int(cz // cell)
+            near = [j for a in (kx - 1, kx, kx + 1) for b in (kz - 1, kz, kz + 1) for j in grid.get((a, b), ())]
+            if not near or np.all(np.hypot(x[near] - cx, z[near] - cz) >= r[near] + r[i]):
+                x[i], z[i] = cx, cz
+                grid.setdefault((kx, kz), []).append(i)
+                break
+        else:
+            raise InvalidInput(f"random fill: no room for grain {i + 1} of {len(r)} after {max_tries_per_grain} "
+                               f"tries in x {x_range_m}, z {z_range_m} m (raise the region or lower the count)")
+    return x, z
+
+
+def fill_data(scene: Scene, d: Derived | None = None) -> str:
+    """The initial packing as a LIGGGHTS data file, drawn from the scene's seed (the same on any
+    process count): the grains (a square lattice, or placed at random in a taller region, with
+    diameters of one size or a mixture, each uniform in d (1 +/- polydispersity)), then the fixed
+    floor row (type floor) when the floor is rough. For cylinders, the box alone: multisphere
+    bodies are inserted by the deck."""
+    d = d or derive(scene)
     (x0, x1), (y0, y1), (z0, z1) = d.box_x_m, d.box_y_m, d.box_z_m
-    head = [f"LIGGGHTS data file: initial lattice of scene {scene.name}", "",
-            f"{n} atoms", f"{dv.N_TYPES} atom types", "",
-            f"{x0:.10g} {x1:.10g} xlo xhi", f"{y0:.10g} {y1:.10g} ylo yhi", f"{z0:.10g} {z1:.10g} zlo zhi",
-            "", "Atoms", ""]
-    rows = [f"{i + 1} {dv.TYPE_GRAIN} {diam[i]:.10g} {density[i]:.10g} {x[i]:.10g} {y[i]:.10g} {z[i]:.10g}"
-            for i in range(n)]
+    box = [f"{x0:.10g} {x1:.10g} xlo xhi", f"{y0:.10g} {y1:.10g} ylo yhi", f"{z0:.10g} {z1:.10g} zlo zhi"]
+    if scene.model.kind == "cylinders":
+        return "\n".join([f"LIGGGHTS data file: the box of scene {scene.name} (cylinders are inserted)", "",
+                          "0 atoms", f"{dv.N_TYPES} atom types", "", *box]) + "\n"
+    gr = scene.grains
+    rng = np.random.default_rng(scene.model.seed)
+    n = d.fill_count
+    z_base = gr.diameter_m if scene.geometry.rough_floor else 0.0
+    # draws in this order: a lattice fill of one size is the same as before these options existed
+    if d.fill == "random":
+        diam = _diameters(scene, d, rng)
+        x, z = random_placement(diam, (0.0, scene.geometry.length_m), (z_base, d.fill_top_m), rng)
+    else:
+        x, z = _lattice_positions(d, rng, z_base)
+    y = (rng.uniform(-0.02, 0.02, n) * gr.diameter_m if scene.model.kind == "plates" else np.zeros(n))
+    if d.fill != "random":
+        diam = _diameters(scene, d, rng)
+    types = np.full(n, dv.TYPE_GRAIN)
+    if d.rough_floor_count:
+        fx = np.linspace(*d.rough_floor_x_m, d.rough_floor_count)
+        x, y, z = np.concatenate([x, fx]), np.concatenate([y, np.zeros_like(fx)]), np.concatenate([z, np.full_like(fx, gr.diameter_m / 2)])
+        diam = np.concatenate([diam, np.full_like(fx, gr.diameter_m)])
+        types = np.concatenate([types, np.full(fx.size, dv.TYPE_FLOOR)])
+    density = 1.5 * gr.density_kg_m3 * d.thickness_m / diam
+    head = [f"LIGGGHTS data file: initial {d.fill} fill of scene {scene.name}"
+            + (f", {d.rough_floor_count} fixed floor grains" if d.rough_floor_count else ""), "",
+            f"{len(x)} atoms", f"{dv.N_TYPES} atom types", "", *box, "", "Atoms", ""]
+    rows = [f"{i + 1} {types[i]} {diam[i]:.10g} {density[i]:.10g} {x[i]:.10g} {y[i]:.10g} {z[i]:.10g}"
+            for i in range(len(x))]
     return "\n".join(head + rows) + "\n"

@@ -10,6 +10,9 @@ GRAVITY_M_S2 = 9.81
 RANDOM_AREA_FRACTION = 0.83
 LATTICE_SLACK = 1.02  # fill-lattice spacing in largest diameters: no initial overlaps
 FILL_FACTOR = 1.3  # the lattice is filled this much above h0, settled, then trimmed to h0
+# random fill: the lattice's grains placed at random at this area fraction (random sequential
+# addition of disks jams near 0.547; below it placement is quick), in a taller region
+RANDOM_FILL_FRACTION = 0.4
 
 # cylinders: a polydisperse pile is inserted from this many diameter classes (one template each)
 CYLINDER_SIZES = 5
@@ -34,7 +37,7 @@ def next_prime(n: int) -> int:
 
 @dataclass(frozen=True)
 class Derived:
-    diameter_min_m: float
+    diameter_min_m: float  # smallest grain (of the small size in a mixture)
     diameter_max_m: float
     thickness_m: float  # layer thickness: the cylinder length L
     grain_mass_kg: float  # of a grain of mean diameter: a cylinder D x L
@@ -70,6 +73,12 @@ class Derived:
     inertial_number: float  # estimate at the wall's top speed, sheared over h0, at mid-depth pressure
     spheres_per_grain: int  # 1 for the sphere kinds; the spheres of one cylinder
     fill_steps: int  # cylinders: steps of the insertion stage (fall included); 0 for the lattice fill
+    fill: str  # lattice or random
+    fill_count: int  # grains written to the fill (= lattice_nx * lattice_nz sites for either fill)
+    fill_top_m: float  # top of the filled region: the lattice or the random-placement region
+    small_count: int  # small grains among fill_count (0 without a mixture)
+    rough_floor_x_m: tuple[float, float] | None  # centres of the first and last fixed floor grain
+    rough_floor_count: int  # fixed floor grains, of diameter D, touching, centred at z = D/2
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -99,11 +108,12 @@ def cylinder_layout(scene) -> dict:
     L = gr.length_m if gr.length_m is not None else D
     end = scene.model.end_spheres or CYLINDER_END_SPHERES
     n_sizes = CYLINDER_SIZES if p > 0 else 1
-    diameters = [D * (1 + p * (2 * k + 1 - n_sizes) / n_sizes) for k in range(n_sizes)]
-    c_min = min(diameters[0], L)
+    classes = [(dc * (1 + p * (2 * k + 1 - n_sizes) / n_sizes), f / n_sizes)
+               for dc, f in size_classes(gr) for k in range(n_sizes)]
+    c_min = min(min(d for d, _ in classes), L)
     n_core = 1 if L <= 1.5 * c_min else 2 * math.ceil((L - c_min) / c_min) + 1
     sizes = []
-    for d in diameters:
+    for d, number_fraction in classes:
         c = min(d, L)
         core_y = [0.0] if n_core == 1 else [(j - (n_core - 1) / 2) * (L - c) / (n_core - 1) for j in range(n_core)]
         core_y.sort(key=abs)  # the central sphere first
@@ -118,14 +128,29 @@ def cylinder_layout(scene) -> dict:
         i_axis = mass * d**2 / 8
         i_cross = mass * (3 * d**2 / 4 + L**2) / 12
         sizes.append({"diameter_m": d, "mass_kg": mass, "inertia": (i_cross, 0.0, 0.0, i_axis, 0.0, i_cross),
-                      "spheres": spheres, "core_radius_m": c / 2, "rim_radius_m": r})
+                      "spheres": spheres, "core_radius_m": c / 2, "rim_radius_m": r,
+                      "number_fraction": number_fraction})
     return {"sizes": sizes, "n_core": n_core, "end_spheres": end, "spheres": n_core + 2 * end, "length_m": L}
+
+
+def size_classes(grains) -> list[tuple[float, float]]:
+    """(diameter_m, number fraction) of each size: one, or the large and the small of a mixture."""
+    if grains.small_fraction == 0:
+        return [(grains.diameter_m, 1.0)]
+    return [(grains.diameter_m, 1 - grains.small_fraction),
+            (grains.diameter_m * grains.small_diameter_ratio, grains.small_fraction)]
+
+
+def mean_disk_area(grains) -> float:
+    """Mean grain cross-section (m^2), each size uniform in d (1 +/- polydispersity)."""
+    p = grains.polydispersity
+    return sum(f * math.pi / 4 * d**2 * (1 + p**2 / 3) for d, f in size_classes(grains))
 
 
 def derive(scene) -> Derived:
     g, gr, mat, b, num = scene.geometry, scene.grains, scene.material, scene.bulldozer, scene.numerics
     D = gr.diameter_m
-    d_min, d_max = D * (1 - gr.polydispersity), D * (1 + gr.polydispersity)
+    d_min, d_max = min(d for d, _ in size_classes(gr)) * (1 - gr.polydispersity), D * (1 + gr.polydispersity)
     L = gr.length_m if gr.length_m is not None else D
     mass = gr.density_kg_m3 * math.pi * D**2 / 4 * L
     # a sphere of diameter d with the mass of a d x L cylinder has density rho * 3 L / (2 d)
@@ -146,8 +171,19 @@ def derive(scene) -> Derived:
     top_surface = g.height_m + max(0.0, g.length_m * math.tan(math.radians(g.initial_slope_deg)))
     fill_h = FILL_FACTOR * top_surface + 2 * s
     nx = int((g.length_m - s) // s)
+    mean_area = mean_disk_area(gr)
     nz = int(fill_h // s)
-    mean_area = math.pi / 4 * D**2 * (1 + gr.polydispersity**2 / 3)
+    if gr.small_fraction > 0:  # as many more sites as keep the grains' total area that of one size D
+        nz = math.ceil(nz * math.pi / 4 * D**2 * (1 + gr.polydispersity**2 / 3) / mean_area)
+    fill = gr.fill or ("random" if scene.model.kind == "cylinders" else "lattice")
+    fill_count = nx * nz
+    if fill == "random" and scene.model.kind != "cylinders":
+        fill_top = d_max / 2 + fill_count * mean_area / (RANDOM_FILL_FRACTION * (g.length_m - d_max))
+    else:
+        fill_top = nz * s
+    if g.rough_floor:
+        fill_top += D  # the fill starts on top of the fixed floor row
+    small_count = round(gr.small_fraction * fill_count)
     # pile area under h0 + x tan(beta), cut at the floor
     t = math.tan(math.radians(g.initial_slope_deg))
     x_end = g.length_m if t >= 0 else min(g.length_m, g.height_m / -t)
@@ -163,7 +199,7 @@ def derive(scene) -> Derived:
     else:
         plate_y = None
         box_y = (-d_max, d_max)
-    top = 2 * top_surface + 0.6 * g.length_m + b.amplitude_m + 4 * d_max
+    top = max(2 * top_surface + 0.6 * g.length_m + b.amplitude_m, fill_top) + 4 * d_max
     box_x = (-2 * d_max, g.length_m + d_max)
     box_z = (-d_max, top)
 
@@ -183,6 +219,13 @@ def derive(scene) -> Derived:
     s1 = next_prime(seed_base)
     s2 = next_prime(s1 + 1)
     cycle_steps = 2 * b.cycles * n_half
+    if g.rough_floor:
+        # beyond the wall's pushed face, so that the bulldozer never presses on a fixed grain
+        first, last = b.amplitude_m + 0.6 * D, g.length_m - 0.6 * D
+        n_floor = int((last - first) // D) + 1
+        floor_x = (first, first + (n_floor - 1) * D)
+    else:
+        n_floor, floor_x = 0, None
     if scene.model.kind == "cylinders":
         spheres = cylinder_layout(scene)["spheres"]
         # inserted up to the top of the box: the time to fall from there, then a little more
@@ -204,6 +247,8 @@ def derive(scene) -> Derived:
         seeds=(s1, s2),
         particle_steps_estimate=float(n_est) * spheres * (cycle_steps + 2 * settle_steps + fill_steps),
         inertial_number=inertial_number(scene), spheres_per_grain=spheres, fill_steps=fill_steps,
+        fill=fill, fill_count=fill_count, fill_top_m=fill_top, small_count=small_count,
+        rough_floor_x_m=floor_x, rough_floor_count=n_floor,
     )
 
 

@@ -20,6 +20,7 @@ from .errors import SceneError
 MODEL_KINDS = ("inplane", "plates", "cylinders")
 WAVEFORMS = ("cosine", "triangle")
 DUMP_FORMATS = ("text", "binary")
+FILLS = ("lattice", "random")
 DUMP_COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz",
                 "omegax", "omegay", "omegaz", "radius", "mass")
 REQUIRED_COLUMNS = ("id", "type", "x", "y", "z", "radius")
@@ -51,16 +52,28 @@ class Geometry:
     initial_slope_deg: float = spec(_rule(lambda v: -30 <= v <= 45, "must lie within [-30, 45] degrees"), 0.0,
                                     doc="slope beta of the initial free surface, rising away from the wall "
                                         "(e.g. the theory's beta_cyclic, to skip transient cycles)")
+    rough_floor: bool = spec(None, False,
+                             doc="a row of touching grains of diameter D fixed on the floor (not integrated), from "
+                                 "beyond the wall's pushed face to the far wall; inplane and plates only")
 
 
 @dataclass(frozen=True)
 class Grains:
-    diameter_m: float = spec(positive, doc="mean grain diameter D")
+    diameter_m: float = spec(positive, doc="grain diameter D (of the large grains in a mixture)")
     density_kg_m3: float = spec(positive, doc="density of the grain material")
     polydispersity: float = spec(_rule(lambda v: 0 <= v < 0.5, "must lie within [0, 0.5)"), 0.1,
                                  doc="half-width of the uniform diameter distribution, relative to D")
     length_m: float | None = spec(positive, None,
                                   doc="cylinder length L (the layer thickness); default D")
+    small_fraction: float = spec(_rule(lambda v: 0 <= v < 1, "must lie within [0, 1)"), 0.0,
+                                 doc="number fraction of small grains in a bidisperse mixture (0: one size)")
+    small_diameter_ratio: float = spec(_rule(lambda v: 0.3 <= v <= 1, "must lie within [0.3, 1]"), 1.0,
+                                       doc="diameter of the small grains over D (the paper's 3 and 5 mm cylinders: 0.6); "
+                                           "each size keeps the polydispersity")
+    fill: str | None = spec(_rule(lambda v: v in FILLS, f"must be one of {', '.join(FILLS)}"), None,
+                            doc="initial placement before settling: lattice (a square lattice) or random (random "
+                                "sequential placement of the same grains in a taller region, from the seed); default "
+                                "lattice; cylinders are always inserted at random")
 
 
 @dataclass(frozen=True)
@@ -168,6 +181,11 @@ def _drop_none(d):
 def _coerce(key: str, value, annotation: str, problems) -> Any:
     """Check the TOML value's type against the field's annotation (given as a string)."""
     base = annotation.replace(" | None", "")
+    if base == "bool":
+        if not isinstance(value, bool):
+            problems.append((key, value, "must be true or false"))
+            return None
+        return value
     if base == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             problems.append((key, value, "must be a number"))
@@ -276,6 +294,7 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
         problems.append(("[model] end_spheres", m.end_spheres, "applies to kind = cylinders only"))
     if m.kind == "cylinders":
         problems += _cylinder_problems(scene)
+    problems += _mixture_problems(scene)
     if problems:
         raise SceneError(problems, source)
     d = derive(scene)
@@ -308,6 +327,31 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
         raise SceneError(problems, source)
 
 
+def _mixture_problems(scene: Scene) -> list[tuple[str, object, str]]:
+    """A mixture needs both keys; plates must not let two small grains pass each other across the gap."""
+    gr, m = scene.grains, scene.model
+    problems = []
+    if gr.small_fraction > 0 and gr.small_diameter_ratio == 1:
+        problems.append(("[grains] small_diameter_ratio", gr.small_diameter_ratio,
+                         "must be < 1 when small_fraction > 0 (the small grains need their own size)"))
+    if gr.small_diameter_ratio < 1 and gr.small_fraction == 0:
+        problems.append(("[grains] small_fraction", gr.small_fraction,
+                         "must be > 0 when small_diameter_ratio < 1 (or leave the ratio at 1)"))
+    if m.kind == "plates" and gr.small_fraction > 0:
+        d_max = gr.diameter_m * (1 + gr.polydispersity)
+        d_small = gr.diameter_m * gr.small_diameter_ratio * (1 - gr.polydispersity)
+        gap = m.plate_gap * max(d_max, gr.length_m or d_max)
+        if gap >= 2 * d_small:
+            problems.append(("[grains] small_diameter_ratio", gr.small_diameter_ratio,
+                             f"the plate gap ({gap:g} m) must be below twice the smallest grain ({2 * d_small:g} m), "
+                             "or two small grains sit side by side across the layer"))
+    if m.kind == "cylinders" and gr.fill == "lattice":
+        problems.append(("[grains] fill", gr.fill, "cylinders are always inserted at random: use random or leave it out"))
+    if m.kind == "cylinders" and scene.geometry.rough_floor:
+        problems.append(("[geometry] rough_floor", True, "applies to kind = inplane or plates only"))
+    return problems
+
+
 CYLINDER_MAX_GAP = 1.2  # in lengths L: a wider gap lets the cylinders tilt out of the layer
 
 
@@ -318,6 +362,9 @@ def _cylinder_problems(scene: Scene) -> list[tuple[str, object, str]]:
     L = gr.length_m if gr.length_m is not None else gr.diameter_m
     if not 0.5 * gr.diameter_m <= L <= 2 * gr.diameter_m:
         problems.append(("[grains] length_m", L, "must lie within [0.5, 2] grain diameters for cylinders"))
+    elif L > 2 * gr.diameter_m * gr.small_diameter_ratio:
+        problems.append(("[grains] length_m", L, "must be at most 2 diameters of the small cylinders "
+                         f"({2 * gr.diameter_m * gr.small_diameter_ratio:g} m)"))
     if m.plate_gap > CYLINDER_MAX_GAP:
         problems.append(("[model] plate_gap", m.plate_gap,
                          f"must be at most {CYLINDER_MAX_GAP} lengths L for cylinders: a wider gap "
@@ -380,7 +427,9 @@ def scene_reference() -> str:
             "- `amplitude_m` at most half of `length_m` and at most `height_m`;",
             "- `height_m` at least 4 and `length_m` at least 8 of the largest grains, D (1 + polydispersity);",
             "- at least 50 grains in the pile (and at most 5e6), at least 50 grains per MPI process;",
-            "- `plates`: grains no longer than the plate gap;",
+            "- `plates`: grains no longer than the plate gap; with a mixture, the gap below twice the smallest grain;",
+            "- a mixture sets both `small_fraction` > 0 and `small_diameter_ratio` < 1;",
+            "- `rough_floor` with inplane and plates only; `fill = lattice` not with cylinders;",
             "- `cylinders`: `length_m` within [0.5, 2] diameters (default D), the gap (`plate_gap` times L) at most",
             f"  {CYLINDER_MAX_GAP} L, one MPI process, no lid;"
             " `end_spheres` only with cylinders;",
