@@ -1,0 +1,55 @@
+"""The disorder options run in the real LIGGGHTS and keep their promises on tiny scenes."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.dumps import iter_frames
+from analysis.physics.packing import psi6_mean
+from liggghts_driver.derived import derive
+from liggghts_driver.runner import run_scene
+from liggghts_driver.scene import apply_overrides, scene_from_dict
+
+pytestmark = pytest.mark.liggghts
+
+MIX = {"grains.small_fraction": 0.5, "grains.small_diameter_ratio": 0.6}
+
+
+def run(tiny_dict, tmp_path, overrides):
+    scene = scene_from_dict(apply_overrides(tiny_dict, overrides))
+    m = run_scene(scene, tmp_path / "run", progress=False)
+    assert m["status"] == "done"
+    return scene, derive(scene), list(iter_frames(tmp_path / "run" / "strobe.dump"))
+
+
+def test_mixture_pile_holds_grains_of_both_sizes(tiny_dict, tmp_path):
+    scene, d, frames = run(tiny_dict, tmp_path, MIX)
+    D, p = scene.grains.diameter_m, scene.grains.polydispersity
+    for f in (frames[0], frames[-1]):
+        diameter = 2 * f.columns["radius"]
+        small = diameter <= 0.6 * D * (1 + p) + 1e-9
+        assert np.all(diameter[~small] >= D * (1 - p) - 1e-9)
+        assert 0.3 < small.mean() < 0.7  # trimming to h0 keeps both sizes in about the asked fraction
+
+
+def test_random_mixture_pile_is_disordered_after_a_cycle(tiny_dict, tmp_path):
+    _, _, frames = run(tiny_dict, tmp_path / "mix", {**MIX, "grains.fill": "random"})
+    _, _, single = run(tiny_dict, tmp_path / "single", {})
+    mix, one = (psi6_mean(f[-1].columns["x"], f[-1].columns["z"]) for f in (frames, single))
+    # a pile this small is half edge, which lowers |psi6| of any packing: compare with one size too
+    assert mix < 0.5 and mix < one - 0.03
+
+
+def test_rough_floor_row_stays_fixed_under_the_grains(tiny_dict, tmp_path):
+    scene, d, frames = run(tiny_dict, tmp_path, {"geometry.rough_floor": True})
+    floor = list(iter_frames(tmp_path / "run" / "floor.dump"))
+    assert [f.step for f in floor] == [0, d.cycle_steps]
+    first, last = floor[0].columns, floor[-1].columns
+    assert len(first["id"]) == d.rough_floor_count
+    for c in ("x", "y", "z"):
+        np.testing.assert_array_equal(last[c], first[c])
+    np.testing.assert_allclose(first["z"], scene.grains.diameter_m / 2)
+    g = frames[-1].columns
+    beyond = g["x"] > d.rough_floor_x_m[0]
+    # over the row, grains rest on it, not on the flat floor beneath
+    assert (g["z"][beyond] - g["radius"][beyond]).min() > 0.2 * scene.grains.diameter_m
