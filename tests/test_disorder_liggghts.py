@@ -53,3 +53,10 @@ def test_rough_floor_row_stays_fixed_under_the_grains(tiny_dict, tmp_path):
     beyond = g["x"] > d.rough_floor_x_m[0]
     # over the row, grains rest on it, not on the flat floor beneath
     assert (g["z"][beyond] - g["radius"][beyond]).min() > 0.2 * scene.grains.diameter_m
+
+
+def test_cylinder_mixture_pile_holds_cylinders_of_both_sizes(tiny_dict, tmp_path):
+    scene, d, frames = run(tiny_dict, tmp_path, {**MIX, "model.kind": "cylinders"})
+    core = 2 * frames[-1].columns["radius"]  # the central sphere: min(d, L) = d for these cylinders
+    small = core <= 0.6 * scene.grains.diameter_m * (1 + scene.grains.polydispersity) + 1e-9
+    assert 0.3 < small.mean() < 0.7
