@@ -24,7 +24,7 @@ def _variant(scene: Scene, **overrides) -> Scene:
 
 def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool | None = False) -> dict:
     """Run `seeds` one-cycle realisations of `scene` and measure their macroscopic angles."""
-    from analysis.calibration import measure
+    from analysis.calibration import fit_angles, measure
     from analysis.ingest import ingest
     from analysis.loaders import load
 
@@ -39,6 +39,8 @@ def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool |
         values = np.array([r[key] for r in rows if r.get(key) is not None], float)
         out[key] = float(values.mean()) if len(values) else None
         out[key + "_err"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else None
+    # phi and phi_w fitted together to the ensemble's two force levels, with their covariance
+    out["joint"] = fit_angles([r["P_passive_rel"] for r in rows], [r["P_active_rel"] for r in rows])
     return out
 
 

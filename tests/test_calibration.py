@@ -50,7 +50,91 @@ def test_contact_friction_half_gives_a_macroscopic_phi_near_24_degrees(tiny_dict
 
     scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.008}))
     m = measure_angles(scene, tmp_path, seeds=3)
-    # measured: 23.9 +/- 1.3 deg (3 seeds); plain spheres with contact friction 0.5 stay far below 30
+    # measured: 20.5 +/- 1.5 deg (3 seeds, SE; forces normalised by the height at the wall at the end of
+    # each half); plain spheres with contact friction 0.5 stay far below 30
     assert 15 < m["phi_from_ratio_deg"] < 30
     assert m["phi_from_ratio_deg_err"] < 5
     assert len(m["runs"]) == 3 and all(r["P_passive_N"] > r["P_active_N"] > 0 for r in m["runs"])
+
+
+def column_pile(heights_m, D=0.005, x0_m=0.0):
+    """Positions and radii of square-packed columns, each as tall as given (from x0 on)."""
+    pos = [((i + 0.5) * D + x0_m, 0.0, (k + 0.5) * D) for i, h in enumerate(heights_m) for k in range(round(h / D))]
+    return np.array(pos), np.full(len(pos), D / 2)
+
+
+def synthetic_run(phi, phi_w, rng, noise=0.0, D=0.005, n_half=100):
+    """A run whose first push and pull forces follow Coulomb's wedge for (phi, phi_w), each for the
+    height at the wall at the end of its half, which differ from the settled pile's."""
+    from types import SimpleNamespace
+
+    from analysis.calibration import height_at_wall
+    from analysis.wallforce import force_unit_N
+
+    stroke = 2 * D
+    settled, r = column_pile([12 * D] * 30, D)
+    pushed, _ = column_pile([14 * D] * 4 + [12 * D] * 26, D, stroke)  # a heap against the pushed wall
+    pulled, _ = column_pile([11 * D] * 3 + [12 * D] * 27 + [3 * D], D)  # a dip where the wall drew back
+    pushed, pulled = pushed[:len(r)], pulled[:len(r)]
+    positions = np.stack([settled, pushed, pulled])
+    h0, rho_b = pile_bulk(settled, r, 1000.0, D, D)
+    unit_push = force_unit_N(rho_b, height_at_wall(pushed, r, stroke, D), D)
+    unit_pull = force_unit_N(rho_b, height_at_wall(pulled, r, 0.0, D), D)
+    step = np.arange(0, 2 * n_half + 1)
+    P = np.where(step <= n_half, passive_limit(phi, phi_w)[1] * unit_push, active_limit(phi, phi_w)[1] * unit_pull)
+    P = P * np.exp(noise * rng.normal(size=P.size))
+    manifest = {"scene": {"grains": {"density_kg_m3": 1000.0, "diameter_m": D},
+                          "bulldozer": {"amplitude_m": stroke}, "material": {"wall_friction_deg": phi_w}},
+                "derived": {"steps_per_half_cycle": n_half, "thickness_m": D}}
+    return SimpleNamespace(manifest=manifest, force=pd.DataFrame({"step": step, "P_N": P}),
+                           positions=positions, radius=r)
+
+
+def test_forces_are_normalised_by_the_height_at_the_wall_of_their_own_instant():
+    from analysis.calibration import measure
+
+    m = measure(synthetic_run(28.0, 12.0, np.random.default_rng(0)))
+    assert m["h_push_m"] > m["h0_m"] > m["h_pull_m"]
+    assert m["P_passive_rel"] == pytest.approx(passive_limit(28.0, 12.0)[1], rel=1e-9)
+    assert m["P_active_rel"] == pytest.approx(active_limit(28.0, 12.0)[1], rel=1e-9)
+    assert m["phi_from_ratio_deg"] == pytest.approx(28.0, abs=1e-4)
+    assert m["phi_deg"] == pytest.approx(28.0, abs=1e-3) and m["phi_w_deg"] == pytest.approx(12.0, abs=1e-3)
+    # the frame-0 height would have biased the ratio, and phi with it
+    assert abs(phi_from_ratio(m["ratio"], 12.0) - 28.0) > 1.0
+
+
+def test_joint_fit_over_seeds_recovers_both_angles_within_its_interval():
+    from analysis.calibration import fit_angles, measure
+
+    rng = np.random.default_rng(7)
+    runs = [measure(synthetic_run(28.0, 12.0, rng, noise=0.1)) for _ in range(5)]
+    fit = fit_angles([r["P_passive_rel"] for r in runs], [r["P_active_rel"] for r in runs])
+    assert fit["n"] == 5 and not fit["at_bound"]
+    assert abs(fit["phi_deg"] - 28.0) < fit["phi_half_width_deg"]
+    assert abs(fit["phi_w_deg"] - 12.0) < fit["phi_w_half_width_deg"]
+    assert 0 < fit["phi_sd_deg"] < 3 and 0 < fit["phi_w_sd_deg"] < 6
+
+
+def test_joint_fit_uncertainty_grows_with_the_force_scatter():
+    from analysis.calibration import fit_angles
+
+    rng = np.random.default_rng(3)
+    z = rng.normal(size=(2, 6))
+    P_p, P_a = passive_limit(28.0, 12.0)[1], active_limit(28.0, 12.0)[1]
+    small = fit_angles(P_p * np.exp(0.02 * z[0]), P_a * np.exp(0.02 * z[1]))
+    large = fit_angles(P_p * np.exp(0.2 * z[0]), P_a * np.exp(0.2 * z[1]))
+    assert large["phi_sd_deg"] > 5 * small["phi_sd_deg"]
+    one = fit_angles([P_p], [P_a])
+    assert one["phi_deg"] == pytest.approx(28.0, abs=1e-4) and one["phi_sd_deg"] is None
+
+
+def test_cyclic_uncertainty_propagates_the_angles_covariance():
+    from analysis.calibration import cyclic_uncertainty
+    from analysis.coulomb import cyclic_solution
+
+    none = cyclic_uncertainty(24.0, 10.0, [[0.0, 0.0], [0.0, 0.0]])
+    assert none["beta_cyclic_deg"] == pytest.approx(cyclic_solution(24.0, 10.0).beta_deg)
+    assert none["beta_cyclic_deg_sd"] == 0
+    u = cyclic_uncertainty(24.0, 10.0, [[1.0, 0.0], [0.0, 0.0]])  # phi +/- 1 deg alone
+    shifted = cyclic_solution(25.0, 10.0).beta_deg - cyclic_solution(23.0, 10.0).beta_deg
+    assert u["beta_cyclic_deg_sd"] == pytest.approx(shifted / 2, rel=0.02)
