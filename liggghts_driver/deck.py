@@ -20,6 +20,7 @@ FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
 FLOOR_FILE = "floor.dump"  # the fixed floor row at the start and the end of the cycles
+FACE_FILE = "face.dump"  # the rough face's grains at every extreme
 TRIANGLE_ORDER = 15  # odd harmonics kept in the triangle wave (1, 3, ..., 29)
 # cylinders: LIGGGHTS' timestep check rates the small rim spheres as free spheres; they move with
 # the body's mass, so its warning is raised from this fraction of their Rayleigh time instead of 0.25
@@ -59,17 +60,32 @@ def motion_command(scene: Scene) -> str:
     exactly, whatever the number of harmonics kept.
     """
     b = scene.bulldozer
-    if b.waveform == "cosine":
-        ks, cs = [1], [-b.amplitude_m / 2]
-    else:
-        ks = list(range(1, 2 * TRIANGLE_ORDER, 2))
-        w = [1 / k**2 for k in ks]
-        cs = [-b.amplitude_m / 2 * wk / sum(w) for wk in w]
+    ks, cs = _harmonics(scene)
     amps = " ".join(f"{c:.12g}" for c in cs)
     phases = " ".join("0" for _ in ks)
     periods = " ".join(f"{b.period_s / k:.12g}" for k in ks)
     return (f"fix wallmove all move/mesh mesh bulldozer viblin axis 1.0 0.0 0.0 order {len(ks)} "
             f"amplitude {amps} phase {phases} period {periods}")
+
+
+def _harmonics(scene: Scene) -> tuple[list[int], list[float]]:
+    b = scene.bulldozer
+    if b.waveform == "cosine":
+        return [1], [-b.amplitude_m / 2]
+    ks = list(range(1, 2 * TRIANGLE_ORDER, 2))
+    w = [1 / k**2 for k in ks]
+    return ks, [-b.amplitude_m / 2 * wk / sum(w) for wk in w]
+
+
+def face_motion(scene: Scene, d: Derived) -> tuple[str, str]:
+    """(displacement, velocity) formulas of the wall's motion for `fix move variable`, the same
+    sum of harmonics as the mesh's viblin motion; t = step * dt from the start of the cycles."""
+    ks, cs = _harmonics(scene)
+    t = f"(step*{d.timestep_s:.17g})"
+    w = [2 * math.pi * k / scene.bulldozer.period_s for k in ks]
+    dx = "+".join(f"({c:.12g})*(cos({wk:.12g}*{t})-1)" for c, wk in zip(cs, w))
+    vx = "+".join(f"({-c * wk:.12g})*sin({wk:.12g}*{t})" for c, wk in zip(cs, w))
+    return dx, vx
 
 
 def _dump_format(columns: list[str]) -> str:
@@ -131,7 +147,8 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> di
         "sin_slope": math.sin(math.radians(scene.geometry.initial_slope_deg)),
         "cos_slope": math.cos(math.radians(scene.geometry.initial_slope_deg)), "motion": motion_command(scene),
         "packing": packing, "packing_file": PACKING_FILE, "settled_file": SETTLED_FILE,
-        "fill_file": FILL_FILE, "fill_count": d.fill_count, "floor_file": FLOOR_FILE,
+        "fill_file": FILL_FILE, "fill_count": d.fill_count, "floor_file": FLOOR_FILE, "face_file": FACE_FILE,
+        "face_motion": face_motion(scene, d) if d.rough_face_count else None,
         "wall_stl": WALL_STL, "strobe_file": strobe_file(scene), "force_file": FORCE_FILE,
         "dump_columns": columns,
         "dump_format_line": _dump_format(columns) if scene.output.dump_format == "text" else "",
@@ -144,12 +161,14 @@ def render_deck(scene: Scene, d: Derived | None = None, packing: bool = False) -
 
 
 def wall_stl(scene: Scene, d: Derived | None = None) -> str:
-    """The bulldozer: a rectangle in the plane x = 0 spanning the box across y and up to the top."""
+    """The bulldozer: a rectangle in the plane x = 0 (behind the grains of a rough face) spanning
+    the box across y and up to the top."""
     d = d or derive(scene)
     eps = 0.1 * scene.grains.diameter_m
     y0, y1 = d.box_y_m[0] + eps, d.box_y_m[1] - eps
     z0, z1 = 0.0, d.wall_height_m
-    corners = [(0.0, y0, z0), (0.0, y1, z0), (0.0, y1, z1), (0.0, y0, z1)]
+    x = d.wall_mesh_x_m
+    corners = [(x, y0, z0), (x, y1, z0), (x, y1, z1), (x, y0, z1)]
     lines = ["solid bulldozer"]
     for tri in ((0, 1, 2), (0, 2, 3)):
         lines.append("  facet normal 1 0 0\n    outer loop")
@@ -234,9 +253,15 @@ def fill_data(scene: Scene, d: Derived | None = None) -> str:
         x, y, z = np.concatenate([x, fx]), np.concatenate([y, np.zeros_like(fx)]), np.concatenate([z, np.full_like(fx, gr.diameter_m / 2)])
         diam = np.concatenate([diam, np.full_like(fx, gr.diameter_m)])
         types = np.concatenate([types, np.full(fx.size, dv.TYPE_FLOOR)])
+    if d.rough_face_count:
+        fz = (np.arange(d.rough_face_count) + 0.5) * gr.diameter_m
+        x, y, z = np.concatenate([x, np.full_like(fz, -gr.diameter_m / 2)]), np.concatenate([y, np.zeros_like(fz)]), np.concatenate([z, fz])
+        diam = np.concatenate([diam, np.full_like(fz, gr.diameter_m)])
+        types = np.concatenate([types, np.full(fz.size, dv.TYPE_BULLDOZER)])
     density = 1.5 * gr.density_kg_m3 * d.thickness_m / diam
     head = [f"LIGGGHTS data file: initial {d.fill} fill of scene {scene.name}"
-            + (f", {d.rough_floor_count} fixed floor grains" if d.rough_floor_count else ""), "",
+            + (f", {d.rough_floor_count} fixed floor grains" if d.rough_floor_count else "")
+            + (f", {d.rough_face_count} grains of the wall's rough face" if d.rough_face_count else ""), "",
             f"{len(x)} atoms", f"{dv.N_TYPES} atom types", "", *box, "", "Atoms", ""]
     rows = [f"{i + 1} {types[i]} {diam[i]:.10g} {density[i]:.10g} {x[i]:.10g} {y[i]:.10g} {z[i]:.10g}"
             for i in range(len(x))]

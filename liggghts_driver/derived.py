@@ -19,6 +19,8 @@ CYLINDER_SIZES = 5
 CYLINDER_END_SPHERES = 3  # default spheres on the rim of each end face
 CYLINDER_SETTLE_EXTRA_S = 0.1  # after the fall from the insertion region, before the first settling
 
+ROUGH_FACE_MESH_GAP = 1.02  # the mesh behind a rough face, in D from the face: it never touches the face's grains
+
 # LIGGGHTS atom types; the wall objects carry their own type so each pair has its own friction
 TYPE_GRAIN, TYPE_BULLDOZER, TYPE_FLOOR, TYPE_PLATE, TYPE_LID = 1, 2, 3, 4, 5
 N_TYPES = 5
@@ -79,6 +81,8 @@ class Derived:
     small_count: int  # small grains among fill_count (0 without a mixture)
     rough_floor_x_m: tuple[float, float] | None  # centres of the first and last fixed floor grain
     rough_floor_count: int  # fixed floor grains, of diameter D, touching, centred at z = D/2
+    rough_face_count: int  # grains of diameter D carried by the wall, centred at x = -D/2 (at rest)
+    wall_mesh_x_m: float  # the mesh plane at rest: 0, or behind the rough face's grains
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -249,6 +253,8 @@ def derive(scene) -> Derived:
         inertial_number=inertial_number(scene), spheres_per_grain=spheres, fill_steps=fill_steps,
         fill=fill, fill_count=fill_count, fill_top_m=fill_top, small_count=small_count,
         rough_floor_x_m=floor_x, rough_floor_count=n_floor,
+        rough_face_count=int((top - d_max) // D) if b.rough_face else 0,
+        wall_mesh_x_m=-ROUGH_FACE_MESH_GAP * D if b.rough_face else 0.0,
     )
 
 

@@ -101,6 +101,10 @@ class Bulldozer:
     cycles: int = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"))
     waveform: str = spec(_rule(lambda v: v in WAVEFORMS, f"must be one of {', '.join(WAVEFORMS)}"),
                          "cosine", doc="wall motion x(t): cosine = x0 (1 - cos wt)/2; triangle = constant speed")
+    rough_face: bool = spec(None, False,
+                            doc="a column of touching grains of diameter D carried by the wall, their front at its "
+                                "face (the mesh moves behind them); their friction with the pile is wall_friction_deg, "
+                                "their roughness adds to it (phi_w ~ phi); inplane and plates only")
 
 
 @dataclass(frozen=True)
@@ -349,6 +353,8 @@ def _mixture_problems(scene: Scene) -> list[tuple[str, object, str]]:
         problems.append(("[grains] fill", gr.fill, "cylinders are always inserted at random: use random or leave it out"))
     if m.kind == "cylinders" and scene.geometry.rough_floor:
         problems.append(("[geometry] rough_floor", True, "applies to kind = inplane or plates only"))
+    if m.kind == "cylinders" and scene.bulldozer.rough_face:
+        problems.append(("[bulldozer] rough_face", True, "applies to kind = inplane or plates only"))
     return problems
 
 
@@ -429,7 +435,7 @@ def scene_reference() -> str:
             "- at least 50 grains in the pile (and at most 5e6), at least 50 grains per MPI process;",
             "- `plates`: grains no longer than the plate gap; with a mixture, the gap below twice the smallest grain;",
             "- a mixture sets both `small_fraction` > 0 and `small_diameter_ratio` < 1;",
-            "- `rough_floor` with inplane and plates only; `fill = lattice` not with cylinders;",
+            "- `rough_floor` and `rough_face` with inplane and plates only; `fill = lattice` not with cylinders;",
             "- `cylinders`: `length_m` within [0.5, 2] diameters (default D), the gap (`plate_gap` times L) at most",
             f"  {CYLINDER_MAX_GAP} L, one MPI process, no lid;"
             " `end_spheres` only with cylinders;",

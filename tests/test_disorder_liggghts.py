@@ -60,3 +60,27 @@ def test_cylinder_mixture_pile_holds_cylinders_of_both_sizes(tiny_dict, tmp_path
     core = 2 * frames[-1].columns["radius"]  # the central sphere: min(d, L) = d for these cylinders
     small = core <= 0.6 * scene.grains.diameter_m * (1 + scene.grains.polydispersity) + 1e-9
     assert 0.3 < small.mean() < 0.7
+
+
+def pull_friction(run_dir, n_half):
+    """Median |Fz / P| over the tail of every pull: the wall friction the pile mobilises."""
+    w = np.loadtxt(run_dir / "wall_force.txt", comments="#")
+    phase = w[:, 0] % (2 * n_half)
+    tail = phase > 1.7 * n_half
+    return float(np.median(np.abs(w[tail, 4] / w[tail, 3])))
+
+
+def test_rough_face_moves_with_the_wall_and_grips_the_pile(tiny_dict, tmp_path):
+    over = {"bulldozer.cycles": 2}
+    scene, d, _ = run(tiny_dict, tmp_path / "rough", {**over, "bulldozer.rough_face": True})
+    face = list(iter_frames(tmp_path / "rough" / "run" / "face.dump"))
+    assert [f.step for f in face] == [k * d.steps_per_half_cycle for k in range(5)]
+    D, A = scene.grains.diameter_m, scene.bulldozer.amplitude_m
+    for k, f in enumerate(face):
+        assert len(f.columns["id"]) == d.rough_face_count
+        np.testing.assert_allclose(f.columns["x"], -D / 2 + (A if k % 2 else 0.0), atol=1e-9)
+        np.testing.assert_allclose(f.columns["z"], face[0].columns["z"])
+    _, smooth_d, _ = run(tiny_dict, tmp_path / "smooth", over)
+    rough = pull_friction(tmp_path / "rough" / "run", d.steps_per_half_cycle)
+    smooth = pull_friction(tmp_path / "smooth" / "run", smooth_d.steps_per_half_cycle)
+    assert rough > 2 * smooth

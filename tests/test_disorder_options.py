@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.distance import pdist, squareform
 
 from liggghts_driver import deck
-from liggghts_driver.derived import TYPE_FLOOR, TYPE_GRAIN, cylinder_layout, derive
+from liggghts_driver.derived import TYPE_BULLDOZER, TYPE_FLOOR, TYPE_GRAIN, cylinder_layout, derive
 from liggghts_driver.errors import SceneError
 from liggghts_driver.scene import apply_overrides, scene_from_dict
 
@@ -35,6 +35,8 @@ def min_gap(a):
     ({"grains.fill": "lattice", "model.kind": "cylinders"}, "[grains] fill", "always inserted at random"),
     ({"geometry.rough_floor": 1}, "[geometry] rough_floor", "must be true or false"),
     ({"geometry.rough_floor": True, "model.kind": "cylinders"}, "[geometry] rough_floor", "inplane or plates only"),
+    ({"bulldozer.rough_face": True, "model.kind": "cylinders"}, "[bulldozer] rough_face", "inplane or plates only"),
+    ({"bulldozer.rough_face": "yes"}, "[bulldozer] rough_face", "must be true or false"),
 ])
 def test_invalid_disorder_options_name_key_value_and_rule(tiny_dict, overrides, key, rule):
     with pytest.raises(SceneError) as e:
@@ -109,3 +111,20 @@ def test_cylinder_mixture_inserts_the_asked_number_fraction(tiny_dict):
     numbers /= numbers.sum()
     assert numbers[[sizes.index(s) for s in small]].sum() == pytest.approx(0.4)
     assert len(cylinder_layout(scene)["sizes"]) == len(sizes)
+
+
+def test_rough_face_is_a_column_in_front_of_the_mesh(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.rough_face": True}))
+    d = derive(scene)
+    a = atoms(deck.fill_data(scene, d))
+    face = a["type"] == TYPE_BULLDOZER
+    D = scene.grains.diameter_m
+    assert face.sum() == d.rough_face_count and (a["z"][face].max() + D / 2) <= d.wall_height_m
+    np.testing.assert_allclose(a["x"][face], -D / 2)
+    np.testing.assert_allclose(np.diff(np.sort(a["z"][face])), D)
+    assert min_gap(a) >= -1e-12
+    stl_x = {float(line.split()[1]) for line in deck.wall_stl(scene, d).splitlines() if "vertex" in line}
+    assert stl_x == {d.wall_mesh_x_m} and d.wall_mesh_x_m < -D  # behind the face's grains, not touching them
+    text = deck.render_deck(scene, d)
+    assert "fix facemove    face move variable v_facedx" in text and "delete_atoms    group cut" in text
+    assert "variable        P equal -f_bulldozer[1]-c_facefx" in text
