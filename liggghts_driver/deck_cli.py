@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 
+from .box import wedge_warning
 from .deck import render_deck
 from .errors import SceneError
 from .scene import load_scene
@@ -18,5 +19,8 @@ def main(args) -> int:
     except SceneError as e:
         print(f"embankment: {e}", file=sys.stderr)
         return 2
+    warning = wedge_warning(scene)
+    if warning:
+        print(f"embankment: {warning}", file=sys.stderr)
     sys.stdout.write(render_deck(scene))
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .box import wedge_warning
 from .errors import EmbankmentError, exit_code
 from .pipeline import after_run
 from .runner import run_scene
@@ -23,6 +24,9 @@ def configure(p) -> None:
 def main(args) -> int:
     try:
         scene = load_scene(args.scene, {"numerics.np": args.np} if args.np is not None else None)
+        warning = wedge_warning(scene)
+        if warning:
+            print(f"embankment: {warning}", file=sys.stderr)
         out = args.out or DEFAULT_RUNS / scene.name
         manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run)
     except EmbankmentError as e:
