@@ -50,6 +50,7 @@ from .diffusion import accumulated_paths, diffusion_coefficients, ensemble_msd, 
 from .dumps import DumpFormatError
 from .ingest import IngestError, ingest
 from .loaders import Run, cycle_phase, load
+from .physics.packing import psi6_mean
 from .surface import failure_angles, surface_profiles, surface_slope
 from .theory_cli import predict
 from .wallforce import force_per_cycle, force_unit_N
@@ -560,6 +561,8 @@ def _metrics(res: Analysis, run: Run, manifest, bin_size, window, layer, diffusi
 
     m.update({"bulk_density_kg_m3": rho_bulk, "packing_fraction": packing[0],
               "packing_fraction_last": packing[1], "thickness_m": thickness})
+    last = res.positions_last[np.isfinite(res.positions_last).all(axis=1)]
+    m["psi6_mean"] = psi6_mean(last[:, X], last[:, Z]) if len(last) > 6 else None
     unit = None
     if res.force is not None:
         complete = res.force[res.force["complete"]]

@@ -84,3 +84,12 @@ def test_rough_face_moves_with_the_wall_and_grips_the_pile(tiny_dict, tmp_path):
     rough = pull_friction(tmp_path / "rough" / "run", d.steps_per_half_cycle)
     smooth = pull_friction(tmp_path / "smooth" / "run", smooth_d.steps_per_half_cycle)
     assert rough > 2 * smooth
+
+
+def test_analysis_reports_the_last_frames_psi6_mean(tiny_dict, tmp_path):
+    from analysis.summary import analyze
+
+    _, _, frames = run(tiny_dict, tmp_path, {**MIX, "bulldozer.cycles": 2})
+    metrics = analyze(tmp_path / "run")
+    last = frames[-1].columns
+    assert metrics["psi6_mean"] == pytest.approx(psi6_mean(last["x"], last["z"]), rel=1e-6)
