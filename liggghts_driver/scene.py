@@ -348,7 +348,8 @@ def _mixture_problems(scene: Scene) -> list[tuple[str, object, str]]:
         if gap >= 2 * d_small:
             problems.append(("[grains] small_diameter_ratio", gr.small_diameter_ratio,
                              f"the plate gap ({gap:g} m) must be below twice the smallest grain ({2 * d_small:g} m), "
-                             "or two small grains sit side by side across the layer"))
+                             "or two small grains sit side by side across the layer (lower [model] plate_gap or "
+                             "[grains] polydispersity, or raise small_diameter_ratio)"))
     if m.kind == "cylinders" and gr.fill == "lattice":
         problems.append(("[grains] fill", gr.fill, "cylinders are always inserted at random: use random or leave it out"))
     if m.kind == "cylinders" and scene.geometry.rough_floor:
