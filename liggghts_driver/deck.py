@@ -162,11 +162,11 @@ def render_deck(scene: Scene, d: Derived | None = None, packing: bool = False) -
 
 def wall_stl(scene: Scene, d: Derived | None = None) -> str:
     """The bulldozer: a rectangle in the plane x = 0 (behind the grains of a rough face) spanning
-    the box across y and up to the top."""
+    the box across y, from the floor (above the row of a rough floor) to the top."""
     d = d or derive(scene)
     eps = 0.1 * scene.grains.diameter_m
     y0, y1 = d.box_y_m[0] + eps, d.box_y_m[1] - eps
-    z0, z1 = 0.0, d.wall_height_m
+    z0, z1 = d.wall_bottom_m, d.wall_height_m
     x = d.wall_mesh_x_m
     corners = [(x, y0, z0), (x, y1, z0), (x, y1, z1), (x, y0, z1)]
     lines = ["solid bulldozer"]
@@ -254,7 +254,7 @@ def fill_data(scene: Scene, d: Derived | None = None) -> str:
         diam = np.concatenate([diam, np.full_like(fx, gr.diameter_m)])
         types = np.concatenate([types, np.full(fx.size, dv.TYPE_FLOOR)])
     if d.rough_face_count:
-        fz = (np.arange(d.rough_face_count) + 0.5) * gr.diameter_m
+        fz = d.wall_bottom_m + (np.arange(d.rough_face_count) + 0.5) * gr.diameter_m
         x, y, z = np.concatenate([x, np.full_like(fz, -gr.diameter_m / 2)]), np.concatenate([y, np.zeros_like(fz)]), np.concatenate([z, fz])
         diam = np.concatenate([diam, np.full_like(fz, gr.diameter_m)])
         types = np.concatenate([types, np.full(fz.size, dv.TYPE_BULLDOZER)])

@@ -19,7 +19,9 @@ CYLINDER_SIZES = 5
 CYLINDER_END_SPHERES = 3  # default spheres on the rim of each end face
 CYLINDER_SETTLE_EXTRA_S = 0.1  # after the fall from the insertion region, before the first settling
 
-ROUGH_FACE_MESH_GAP = 1.02  # the mesh behind a rough face, in D from the face: it never touches the face's grains
+# in D: the mesh behind a rough face, and the wall's lower edge above a rough floor; the gap keeps
+# fixed grains out of contact with the mesh and with each other, and is too narrow for any grain
+ROUGH_MESH_GAP = 1.02
 
 # LIGGGHTS atom types; the wall objects carry their own type so each pair has its own friction
 TYPE_GRAIN, TYPE_BULLDOZER, TYPE_FLOOR, TYPE_PLATE, TYPE_LID = 1, 2, 3, 4, 5
@@ -83,6 +85,7 @@ class Derived:
     rough_floor_count: int  # fixed floor grains, of diameter D, touching, centred at z = D/2
     rough_face_count: int  # grains of diameter D carried by the wall, centred at x = -D/2 (at rest)
     wall_mesh_x_m: float  # the mesh plane at rest: 0, or behind the rough face's grains
+    wall_bottom_m: float  # the wall's lower edge (its mesh and rough face): 0, or above a rough floor
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -224,12 +227,16 @@ def derive(scene) -> Derived:
     s2 = next_prime(s1 + 1)
     cycle_steps = 2 * b.cycles * n_half
     if g.rough_floor:
-        # beyond the wall's pushed face, so that the bulldozer never presses on a fixed grain
-        first, last = b.amplitude_m + 0.6 * D, g.length_m - 0.6 * D
-        n_floor = int((last - first) // D) + 1
-        floor_x = (first, first + (n_floor - 1) * D)
+        # from under the wall at rest to the far wall: no smooth strip in front of the wall, where a
+        # grain pinched between the wall's foot and the first fixed grain jams the push; the wall's
+        # mesh (and a rough face) start above the row and pass over it
+        # to the far wall too, spaced at most D (overlapping a little): no gap a grain can sit in
+        first, last = -D / 2, g.length_m - D / 2
+        n_floor = math.ceil((last - first) / D) + 1
+        floor_x = (first, last)
+        wall_bottom = ROUGH_MESH_GAP * D
     else:
-        n_floor, floor_x = 0, None
+        n_floor, floor_x, wall_bottom = 0, None, 0.0
     if scene.model.kind == "cylinders":
         spheres = cylinder_layout(scene)["spheres"]
         # inserted up to the top of the box: the time to fall from there, then a little more
@@ -253,8 +260,8 @@ def derive(scene) -> Derived:
         inertial_number=inertial_number(scene), spheres_per_grain=spheres, fill_steps=fill_steps,
         fill=fill, fill_count=fill_count, fill_top_m=fill_top, small_count=small_count,
         rough_floor_x_m=floor_x, rough_floor_count=n_floor,
-        rough_face_count=int((top - d_max) // D) if b.rough_face else 0,
-        wall_mesh_x_m=-ROUGH_FACE_MESH_GAP * D if b.rough_face else 0.0,
+        rough_face_count=int((top - d_max - wall_bottom) // D) if b.rough_face else 0,
+        wall_mesh_x_m=-ROUGH_MESH_GAP * D if b.rough_face else 0.0, wall_bottom_m=wall_bottom,
     )
 
 

@@ -53,8 +53,8 @@ class Geometry:
                                     doc="slope beta of the initial free surface, rising away from the wall "
                                         "(e.g. the theory's beta_cyclic, to skip transient cycles)")
     rough_floor: bool = spec(None, False,
-                             doc="a row of touching grains of diameter D fixed on the floor (not integrated), from "
-                                 "beyond the wall's pushed face to the far wall; inplane and plates only")
+                             doc="a row of grains of diameter D fixed on the floor (not integrated), at most D apart, from "
+                                 "under the wall at rest to the far wall; the wall passes over it; inplane and plates only")
 
 
 @dataclass(frozen=True)

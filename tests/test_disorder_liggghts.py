@@ -50,9 +50,8 @@ def test_rough_floor_row_stays_fixed_under_the_grains(tiny_dict, tmp_path):
         np.testing.assert_array_equal(last[c], first[c])
     np.testing.assert_allclose(first["z"], scene.grains.diameter_m / 2)
     g = frames[-1].columns
-    beyond = g["x"] > d.rough_floor_x_m[0]
-    # over the row, grains rest on it, not on the flat floor beneath
-    assert (g["z"][beyond] - g["radius"][beyond]).min() > 0.2 * scene.grains.diameter_m
+    # the grains rest on the row, not on the flat floor beneath
+    assert (g["z"] - g["radius"]).min() > 0.2 * scene.grains.diameter_m
 
 
 def test_cylinder_mixture_pile_holds_cylinders_of_both_sizes(tiny_dict, tmp_path):

@@ -75,7 +75,7 @@ def test_random_fill_is_reproducible_without_overlaps_and_off_the_lattice(tiny_d
     assert np.all(np.abs((lattice["z"] / s - 0.5) - np.round(lattice["z"] / s - 0.5)) < 1e-6)
 
 
-def test_rough_floor_is_a_touching_row_of_floor_type_beyond_the_stroke(tiny_dict):
+def test_rough_floor_is_a_row_of_floor_type_from_under_the_wall_to_the_far_wall(tiny_dict):
     scene = scene_from_dict(apply_overrides(tiny_dict, {"geometry.rough_floor": True, "grains.fill": "random"}))
     d = derive(scene)
     a = atoms(deck.fill_data(scene, d))
@@ -84,10 +84,13 @@ def test_rough_floor_is_a_touching_row_of_floor_type_beyond_the_stroke(tiny_dict
     assert floor.sum() == d.rough_floor_count > 10 and (a["type"] == TYPE_GRAIN).sum() == d.fill_count
     np.testing.assert_allclose(a["z"][floor], D / 2)
     np.testing.assert_allclose(a["d"][floor], D)
-    np.testing.assert_allclose(np.diff(np.sort(a["x"][floor])), D)
-    assert a["x"][floor].min() - D / 2 > scene.bulldozer.amplitude_m  # the pushed wall never reaches it
-    assert a["x"][floor].max() + D / 2 < scene.geometry.length_m
+    gaps = np.diff(np.sort(a["x"][floor]))
+    assert np.all(gaps <= D + 1e-12) and np.all(gaps > 0.9 * D)
+    assert a["x"][floor].min() < 0  # no smooth strip in front of the wall...
+    assert a["x"][floor].max() + D / 2 == pytest.approx(scene.geometry.length_m)  # ...nor at the far wall
     assert min_gap(a) >= -1e-12  # the grains start above the row
+    stl_z = [float(line.split()[3]) for line in deck.wall_stl(scene, d).splitlines() if "vertex" in line]
+    assert min(stl_z) == d.wall_bottom_m > D  # the wall passes over the row
     text = deck.render_deck(scene, d)
     assert f"group           roughfloor type {TYPE_FLOOR}" in text
     assert "fix integrate   grains nve/sphere" in text and "dump floor      roughfloor" in text
@@ -128,3 +131,17 @@ def test_rough_face_is_a_column_in_front_of_the_mesh(tiny_dict):
     text = deck.render_deck(scene, d)
     assert "fix facemove    face move variable v_facedx" in text and "delete_atoms    group cut" in text
     assert "variable        P equal -f_bulldozer[1]-c_facefx" in text
+
+
+def test_rough_face_stands_above_a_rough_floor(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.rough_face": True, "geometry.rough_floor": True}))
+    d = derive(scene)
+    a = atoms(deck.fill_data(scene, d))
+    D = scene.grains.diameter_m
+    face, floor = a["type"] == TYPE_BULLDOZER, a["type"] == TYPE_FLOOR
+    assert a["z"][face].min() - D / 2 == pytest.approx(d.wall_bottom_m) and d.wall_bottom_m > D
+    # over the whole stroke the face's lowest grain clears the row (fixed grains never touch)
+    for shift in np.linspace(0, scene.bulldozer.amplitude_m, 11):
+        dist = np.hypot(a["x"][face][:, None] + shift - a["x"][floor][None, :],
+                        a["z"][face][:, None] - a["z"][floor][None, :])
+        assert dist.min() > D
