@@ -82,7 +82,7 @@ class Derived:
     fill_top_m: float  # top of the filled region: the lattice or the random-placement region
     small_count: int  # small grains among fill_count (0 without a mixture)
     rough_floor_x_m: tuple[float, float] | None  # centres of the first and last fixed floor grain
-    rough_floor_count: int  # fixed floor grains, of diameter D, touching, centred at z = D/2
+    rough_floor_count: int  # fixed floor grains, of diameter D, at most D apart, centred at z = D/2
     rough_face_count: int  # grains of diameter D carried by the wall, centred at x = -D/2 (at rest)
     wall_mesh_x_m: float  # the mesh plane at rest: 0, or behind the rough face's grains
     wall_bottom_m: float  # the wall's lower edge (its mesh and rough face): 0, or above a rough floor
@@ -227,10 +227,9 @@ def derive(scene) -> Derived:
     s2 = next_prime(s1 + 1)
     cycle_steps = 2 * b.cycles * n_half
     if g.rough_floor:
-        # from under the wall at rest to the far wall: no smooth strip in front of the wall, where a
-        # grain pinched between the wall's foot and the first fixed grain jams the push; the wall's
-        # mesh (and a rough face) start above the row and pass over it
-        # to the far wall too, spaced at most D (overlapping a little): no gap a grain can sit in
+        # from under the wall at rest to the far wall, at most D apart: no smooth strip is left
+        # where a grain could sit (in front of the wall, one pinched between the wall's foot and the
+        # first fixed grain jams the push); the wall's mesh and rough face start above the row
         first, last = -D / 2, g.length_m - D / 2
         n_floor = math.ceil((last - first) / D) + 1
         floor_x = (first, last)
