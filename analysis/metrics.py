@@ -10,8 +10,9 @@ import numpy as np
 
 from .io.store import jsonable
 from .physics import coulomb
-from .physics.convection import HALVES, divergence_ratio, mean_speed
+from .physics.convection import HALVES, X, Z, divergence_ratio, mean_speed
 from .physics.coulomb import predict
+from .physics.packing import psi6_mean
 
 
 INERTIAL_DYNAMIC = 1e-2      # above: not quasi-static (flagged)
@@ -70,6 +71,8 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
 
     m.update({"bulk_density_kg_m3": rho_bulk, "packing_fraction": packing[0],
               "packing_fraction_last": packing[1], "thickness_m": thickness})
+    last = res.positions_last[np.isfinite(res.positions_last).all(axis=1)]
+    m["psi6_mean"] = psi6_mean(last[:, X], last[:, Z]) if len(last) > 6 else None
     unit = None
     if res.force is not None:
         complete = res.force[res.force["complete"]]

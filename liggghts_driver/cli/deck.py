@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 
 from ..deck import render_deck
+from ..flows.box import wedge_warning
 from ..scene import load_scene
 
 
@@ -13,5 +14,8 @@ def configure(p) -> None:
 
 def main(args) -> int:
     scene = load_scene(args.scene)
+    warning = wedge_warning(scene)
+    if warning:
+        print(f"embankment deck: {warning}", file=sys.stderr)
     sys.stdout.write(render_deck(scene))
     return 0

@@ -1,8 +1,10 @@
 """Run a scene file with LIGGGHTS into a run folder (deck, log, dumps, wall force, manifest)."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
+from ..flows.box import wedge_warning
 from ..flows.postprocess import after_run
 from ..runner import run_scene
 from ..scene import load_scene
@@ -20,6 +22,9 @@ def configure(p) -> None:
 
 def main(args) -> int:
     scene = load_scene(args.scene, {"numerics.np": args.np} if args.np is not None else None)
+    warning = wedge_warning(scene)
+    if warning:
+        print(f"embankment run: {warning}", file=sys.stderr)
     out = args.out or DEFAULT_RUNS / scene.name
     manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run)
     print(f"run folder: {out}")

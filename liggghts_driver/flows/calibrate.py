@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.io.h5md import load
-from analysis.physics.calibration import measure
+from analysis.physics.calibration import fit_angles, measure
 
 from ..runner import run_scene
 from ..scene import Scene, apply_overrides, scene_from_dict
@@ -38,6 +38,8 @@ def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool |
         values = np.array([r[key] for r in rows if r.get(key) is not None], float)
         out[key] = float(values.mean()) if len(values) else None
         out[key + "_err"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else None
+    # phi and phi_w fitted together to the ensemble's two force levels, with their covariance
+    out["joint"] = fit_angles([r["P_passive_rel"] for r in rows], [r["P_active_rel"] for r in rows])
     return out
 
 
