@@ -106,7 +106,8 @@ def write_manifest(directory: str | Path, manifest: dict) -> None:
 
 def ingest_inputs(directory: str | Path) -> dict:
     """What the ingest of a run folder reads, as paths and data: `dump`, `force` (None when the
-    series is missing), `force_columns`, `manifest`; KeyError/ValueError name what is missing."""
+    series is missing), `force_columns`, `manifest`, `contacts` and `wall_contacts` (None unless
+    the run wrote them); KeyError/ValueError name what is missing."""
     directory = Path(directory)
     manifest = read_manifest(directory)
     if manifest is None:
@@ -120,4 +121,6 @@ def ingest_inputs(directory: str | Path) -> dict:
     return {"dump": directory / files["strobe"],
             "force": force if force is not None and force.is_file() else None,
             "force_missing": force is not None and not force.is_file(),
-            "force_columns": force_columns(lid), "manifest": manifest}
+            "force_columns": force_columns(lid), "manifest": manifest,
+            **{key: (directory / files[key] if files.get(key) and (directory / files[key]).is_file() else None)
+               for key in ("contacts", "wall_contacts")}}

@@ -93,11 +93,14 @@ def _table(values: np.ndarray, dump_columns: tuple[str, ...], table_columns: tup
     return pd.DataFrame(data)
 
 
-def iter_contact_dump(path: str | Path, kind: str) -> Iterator[tuple[int, pd.DataFrame]]:
+def iter_contact_dump(path: str | Path, kind: str, start_step: int | None = None,
+                      stop_step: int | None = None) -> Iterator[tuple[int, pd.DataFrame]]:
     """Frames of a `dump local` file of contacts, as (step, table), in file order.
 
-    kind: "pair" (contacts.dump) or "wall" (wall_contacts.dump). Raises ContactDumpError for a
-    frame whose column count is not the one of its kind, or that ends before its rows do.
+    kind: "pair" (contacts.dump) or "wall" (wall_contacts.dump). start_step, stop_step: only
+    the frames with start_step <= step <= stop_step are parsed (the others are skipped at the
+    cost of finding their headers). Raises ContactDumpError for a frame whose column count is
+    not the one of its kind, or that ends before its rows do.
     """
     dump_columns, table_columns = _kind(kind)
     path = Path(path)
@@ -107,6 +110,8 @@ def iter_contact_dump(path: str | Path, kind: str) -> Iterator[tuple[int, pd.Dat
         raise ContactDumpError(f"{path}: no `ITEM: TIMESTEP ... ITEM: ENTRIES` frame header found: not a dump local file")
     for k, m in enumerate(headers):
         step, n = int(m.group(1)), int(m.group(2))
+        if (start_step is not None and step < start_step) or (stop_step is not None and step > stop_step):
+            continue
         names = m.group(3).split()
         if len(names) != len(dump_columns):
             raise ContactDumpError(f"{path}: frame at step {step} has {len(names)} columns; a {kind} contact dump "
@@ -139,30 +144,47 @@ def _h5(target, mode: str):
 
 
 def write_contacts_h5(target, kind: str, frames: Mapping[int, pd.DataFrame], timestep_s: float,
-                      compression: str | None = "gzip") -> None:
-    """Write contact tables under /contacts/<kind> (replacing an existing group); see the module doc.
+                      compression: str | None = "gzip", append: bool = False) -> None:
+    """Write contact tables under /contacts/<kind>; see the module doc.
 
     target: an open h5py File or Group (written into), or a path (opened in append mode).
     frames: tables keyed by step, with at least the columns of the kind's table.
     timestep_s: the run's timestep, to give each frame its time = step * timestep_s.
+    append: add the frames after those stored (every new step must come after the last one
+        stored); otherwise an existing group is replaced.
     """
     _, table_columns = _kind(kind)
     if not (np.isfinite(timestep_s) and timestep_s > 0):
         raise ContactDumpError(f"timestep_s = {timestep_s!r}: must be a finite number > 0 (s)")
     steps = np.array(sorted(frames), dtype=np.int64)
     dtype = np.dtype([(c, np.int64 if c in INTEGER_COLUMNS else np.float64) for c in table_columns])
+    counts = np.array([len(frames[int(s)]) for s in steps], dtype=np.int64)
     with _h5(target, "a") as f:
         root = f.require_group("contacts")
-        if kind in root:
-            del root[kind]
-        g = root.create_group(kind)
-        g.attrs["columns"] = list(table_columns)
-        g.attrs["units"] = [_unit(c) for c in table_columns]
-        g.create_dataset("step", data=steps)
-        g.create_dataset("time", data=steps * float(timestep_s)).attrs["unit"] = "s"
-        g.create_dataset("count", data=np.array([len(frames[int(s)]) for s in steps], dtype=np.int64))
-        fg = g.create_group("frames")
-        for k, step in enumerate(steps):
+        if append and kind in root:
+            g = root[kind]
+            stored = g["step"][:]
+            if len(stored) and len(steps) and steps[0] <= stored[-1]:
+                raise ContactDumpError(f"/contacts/{kind}: cannot append step {steps[0]}, which does not come "
+                                       f"after step {stored[-1]}, the last one stored")
+            first = len(stored)
+            for name, data in (("step", steps), ("time", steps * float(timestep_s)), ("count", counts)):
+                g[name].resize(first + len(data), axis=0)
+                g[name][first:] = data
+            fg = g["frames"]
+        else:
+            if kind in root:
+                del root[kind]
+            g = root.create_group(kind)
+            g.attrs["columns"] = list(table_columns)
+            g.attrs["units"] = [_unit(c) for c in table_columns]
+            g.create_dataset("step", data=steps, maxshape=(None,), chunks=(1024,))
+            g.create_dataset("time", data=steps * float(timestep_s), maxshape=(None,),
+                             chunks=(1024,)).attrs["unit"] = "s"
+            g.create_dataset("count", data=counts, maxshape=(None,), chunks=(1024,))
+            fg = g.create_group("frames")
+            first = 0
+        for k, step in enumerate(steps, start=first):
             table = frames[int(step)]
             missing = [c for c in table_columns if c not in table]
             if missing:
@@ -194,3 +216,11 @@ def read_contacts_h5(source, kind: str, steps=None) -> dict[int, pd.DataFrame]:
         if absent:
             raise ContactDumpError(f"steps {absent} are not in /{name} (it holds steps {all_steps.tolist()})")
         return {int(s): pd.DataFrame(g["frames"][f"{where[int(s)]:06d}"][:]) for s in wanted}
+
+
+def contact_steps(source, kind: str) -> np.ndarray:
+    """The steps stored under /contacts/<kind> (empty when the file has no such group)."""
+    _kind(kind)
+    with _h5(source, "r") as f:
+        name = f"contacts/{kind}"
+        return f[name]["step"][:] if name in f else np.zeros(0, dtype=np.int64)

@@ -51,6 +51,10 @@ import h5py
 import numpy as np
 import pandas as pd
 
+from .contacts import KINDS as CONTACT_KINDS
+from .contacts import contact_steps as _contact_steps
+from .contacts import read_contacts_h5
+
 if TYPE_CHECKING:
     from .dumps import Frame
 
@@ -114,6 +118,11 @@ class H5MDWriter:
     @property
     def last_step(self) -> int | None:
         return self._steps[-1] if self._steps else None
+
+    @property
+    def h5(self) -> h5py.File:
+        """The file being written (its temporary copy), for groups beside the trajectory."""
+        return self._file
 
     def _write_metadata(self, author: str | None) -> None:
         h5md = self._file.create_group("h5md")
@@ -515,6 +524,24 @@ class Run:
         """Phase of each frame, rad (0 pulled back, pi pushed)."""
         return None if self.steps_per_cycle is None else cycle_phase(
             self.step, self.steps_per_cycle)[1]
+
+    @cached_property
+    def contact_steps(self) -> dict[str, np.ndarray]:
+        """The steps that have contact tables, per kind ("pair", "wall"), read from the file;
+        empty arrays when the run was ingested without contacts."""
+        with h5py.File(self.path, "r") as f:
+            return {kind: _contact_steps(f, kind) for kind in CONTACT_KINDS}
+
+    @property
+    def has_contacts(self) -> bool:
+        return bool(len(self.contact_steps["pair"]))
+
+    def contacts(self, frame: int, kind: str = "pair") -> pd.DataFrame:
+        """The contact table of frame `frame` (an index into `step`), read from the file on
+        demand: one row per contact, columns of `analysis.io.contacts` (SI: m, N). kind "pair"
+        (grain-grain, force on grain i from j) or "wall" (bulldozer, force on the grain).
+        Raises ContactDumpError when that frame's step has no table."""
+        return read_contacts_h5(self.path, kind, [int(self.step[frame])])[int(self.step[frame])]
 
     @cached_property
     def frames(self) -> pd.DataFrame:

@@ -1,10 +1,12 @@
 """A LIGGGHTS dump (and the run's wall force series) into one H5MD file: frames, series, parameters.
 
-Every input is given: the dump (a file, or a glob of one file per frame), the force series file
-and the run's record (`manifest`, a dict: its `scene`, and `derived.timestep_s`,
+Every input is given: the dump (a file, or a glob of one file per frame), the force series file,
+the contact dumps (`dump local` of grain-grain and bulldozer contacts, stored under /contacts
+as `analysis.io.contacts` lays it out) and the run's record (`manifest`, a dict: its `scene`, and `derived.timestep_s`,
 `derived.frames_per_cycle`, `derived.steps_per_half_cycle` when known). Ingesting again after
-the run went on appends the new frames, provided the stored ones are still those of the dump;
-otherwise the file is written afresh.
+the run went on appends the new frames (and contact frames), provided the stored ones are still
+those of the dumps; otherwise the file is written afresh. Contact frames after the last
+trajectory frame are left for the next ingest (a run still writing them).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import IngestError
+from .contacts import ContactDumpError, contact_steps, iter_contact_dump, read_contacts_h5, write_contacts_h5
 from .dumps import dump_paths, is_binary, iter_frames
 from .h5md import H5MDWriter
 
@@ -33,7 +36,8 @@ def ingest(dump: str | Path, out: str | Path, *, force: str | Path | None = None
            force_columns: Sequence[str] | None = None, manifest: dict | None = None,
            columns: Sequence[str] | None = None, timestep_s: float | None = None,
            rewrite: bool = False, threads: bool = True,
-           compress_trajectory: bool = False) -> Path:
+           compress_trajectory: bool = False, contacts: str | Path | None = None,
+           wall_contacts: str | Path | None = None) -> Path:
     """Write the H5MD file `out` of a dump; return its path.
 
     dump: a dump file, or a glob of one-file-per-frame dumps (`frame_*.txt`).
@@ -44,6 +48,8 @@ def ingest(dump: str | Path, out: str | Path, *, force: str | Path | None = None
         id type x y z vx vy vz radius).
     timestep_s: gives frames a time (else the manifest's, else NaN).
     rewrite: write afresh even when `out` exists and could be appended to.
+    contacts, wall_contacts: the grain-grain and bulldozer contact dumps (`dump local`), if any;
+        they need the timestep (`timestep_s` or the manifest's).
     """
     dump = str(dump)
     _check_dump(dump)
@@ -54,7 +60,8 @@ def ingest(dump: str | Path, out: str | Path, *, force: str | Path | None = None
         timestep_s = derived.get("timestep_s")
     inputs = dict(dump=dump, force=Path(force) if force is not None else None,
                   force_columns=force_columns, manifest=manifest,
-                  columns=tuple(columns) if columns else None, timestep_s=timestep_s)
+                  columns=tuple(columns) if columns else None, timestep_s=timestep_s,
+                  contacts={"pair": contacts, "wall": wall_contacts})
     out = Path(out)
     if out.exists() and not rewrite:
         try:
@@ -100,6 +107,9 @@ def _write(inputs: dict, out: Path, compress: bool, threads: bool, append: bool)
             raise _StaleFile
         if writer.n_frames == 0:
             raise IngestError(f"{dump}: no frame with atoms to ingest")
+        for kind, path in inputs["contacts"].items():
+            if path is not None:
+                _write_contacts(writer, kind, Path(path), append)
         series_columns = None
         if inputs["force"] is not None:
             series = read_force_series(inputs["force"], inputs["force_columns"])
@@ -113,6 +123,36 @@ def _write(inputs: dict, out: Path, compress: bool, threads: bool, append: bool)
             source_dump=dump,
             source_format="binary" if is_binary(dump) else "text")
     return out
+
+
+def _write_contacts(writer: H5MDWriter, kind: str, path: Path, append: bool) -> None:
+    """The contact frames of `path` up to the last trajectory frame into /contacts/<kind>; when
+    appending, only those after the last stored one, which must still be the dump's."""
+    if not path.is_file():
+        raise IngestError(f"{path}: no such contact dump")
+    if writer.timestep_s is None or not np.isfinite(writer.timestep_s):
+        raise IngestError(f"{path}: contacts need the run's timestep (the manifest's derived.timestep_s, "
+                          "or timestep_s)")
+    stored = contact_steps(writer.h5, kind) if append else np.zeros(0, np.int64)
+    last = int(stored[-1]) if len(stored) else None
+    new: dict[int, pd.DataFrame] = {}
+    checked = last is None
+    try:
+        for step, table in iter_contact_dump(path, kind, start_step=last, stop_step=writer.last_step):
+            if step == last:
+                old = read_contacts_h5(writer.h5, kind, [last])[last]
+                if len(old) != len(table) or not all(np.array_equal(old[c], table[c]) for c in old.columns):
+                    raise _StaleFile
+                checked = True
+            elif step in new:
+                raise IngestError(f"{path}: step {step} appears twice: a dump of a restarted or appended run")
+            else:
+                new[step] = table
+    except ContactDumpError as exc:
+        raise IngestError(str(exc)) from None
+    if not checked:
+        raise _StaleFile
+    write_contacts_h5(writer.h5, kind, new, writer.timestep_s, append=last is not None)
 
 
 def _canonical(tree: dict | None) -> str | None:

@@ -30,7 +30,8 @@ def ingest_folder(directory: str | Path, out: str | Path | None = None, **option
         raise IngestError(f"{inputs['dump']}: no such dump file")
     return ingest(inputs["dump"], out if out is not None else hdf5_path(directory),
                   force=inputs["force"], force_columns=inputs["force_columns"],
-                  manifest=inputs["manifest"], **options)
+                  manifest=inputs["manifest"], contacts=inputs["contacts"],
+                  wall_contacts=inputs["wall_contacts"], **options)
 
 
 def ingest_source(source: str | Path, out: str | Path | None = None, **options) -> Path:
