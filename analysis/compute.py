@@ -49,6 +49,7 @@ from .physics.diffusion import accumulated_paths, diffusion_coefficients, ensemb
     fluctuations, msd_per_grain
 from .physics.surface import failure_angles, surface_profiles, surface_slope
 from .physics.wallforce import force_per_cycle, force_unit_N
+from .stress_stage import CELL_DIAMETERS, WIDTH_DIAMETERS, StressMaps, stress_maps
 
 MIN_COUNT = 5                # samples a cell of the mean field needs (else NaN)
 MAX_LAG_CYCLES = 20
@@ -78,6 +79,8 @@ class Analysis:
     surface_x, surface_h: profiles h(x) per frame (m). failure: `failure_angles` table (None
     without a wall position). force: `force_per_cycle` table plus h_wall_m and force_unit_N (None
     without a force series). wall_x: wall face per frame (m), None if nothing says.
+    stress: the coarse-grained stress of the frames with contacts (`stress_stage.StressMaps`),
+    None when the file has no contacts.
     """
 
     path: Path | None
@@ -102,13 +105,15 @@ class Analysis:
     force: pd.DataFrame | None
     theory: dict | None
     metrics: dict = field(default_factory=dict)
+    stress: StressMaps | None = None
 
 
 # ---------------------------------------------------------------------------------------------
 # entry point
 
 def analyze(path, frames_per_cycle=None, figures_dir=None, bin_size_m=None, *, max_lag=None,
-            slope_window_m=None, layer_m=None) -> dict:
+            slope_window_m=None, layer_m=None, stress_cell_diameters=CELL_DIAMETERS,
+            stress_width_diameters=WIDTH_DIAMETERS) -> dict:
     """Analyse an HDF5 run file; store /analysis with it; return the metrics.
 
     Parameters
@@ -122,6 +127,8 @@ def analyze(path, frames_per_cycle=None, figures_dir=None, bin_size_m=None, *, m
     slope_window_m : (near, far) distances from the wall face of the surface-slope fit, m
         (default 2 diameters to 2 diameters + h0)
     layer_m : thickness of the wall and surface regions of the diffusion, m (default 3 diameters)
+    stress_cell_diameters, stress_width_diameters : cell size and kernel width (standard
+        deviation) of the coarse-grained stress, in median grain diameters (files with contacts)
 
     Returns
     -------
@@ -141,7 +148,9 @@ def analyze(path, frames_per_cycle=None, figures_dir=None, bin_size_m=None, *, m
     except ValueError as exc:
         raise AnalysisError(str(exc)) from None
     result = compute(run, frames_per_cycle, bin_size_m=bin_size_m, max_lag=max_lag,
-                     slope_window_m=slope_window_m, layer_m=layer_m)
+                     slope_window_m=slope_window_m, layer_m=layer_m,
+                     stress_cell_diameters=stress_cell_diameters,
+                     stress_width_diameters=stress_width_diameters)
     if figures_dir is not None:
         from .views.figures import write_figures  # matplotlib only when figures are asked for
 
@@ -154,7 +163,8 @@ def analyze(path, frames_per_cycle=None, figures_dir=None, bin_size_m=None, *, m
 # the numbers
 
 def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
-            slope_window_m=None, layer_m=None) -> Analysis:
+            slope_window_m=None, layer_m=None, stress_cell_diameters=CELL_DIAMETERS,
+            stress_width_diameters=WIDTH_DIAMETERS) -> Analysis:
     """All of the analysis of a loaded run; see `analyze` for the parameters."""
     k = _frames_per_cycle(run, frames_per_cycle)
     positions = np.asarray(run.positions, float)
@@ -259,11 +269,29 @@ def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
         metrics_warnings.append("no wall force series (P_N) in the file")
 
     theory = _theory(scene)
+
+    # coarse-grained stress, where the file has contacts
+    stress = None
+    if run.has_contacts:
+        if thickness is None:
+            metrics_warnings.append("no layer thickness in the manifest or scene: no stress fields")
+        else:
+            last = n_frames - 1
+            pushed = [f for f in range(n_frames) if k % 2 == 0 and f % k == k // 2]
+            stress = stress_maps(
+                run, diameter_m=diameter, thickness_m=float(thickness),
+                grain_density_kg_m3=(scene.get("grains") or {}).get("density_kg_m3"),
+                bulk_density_kg_m3=rho_bulk, wall_x=wall_or_zero, surface_x=surface_x,
+                surface_h0=surface_h[0], far_wall_x_m=(scene.get("geometry") or {}).get("length_m"),
+                phi_deg=(scene.get("material") or {}).get("bulk_friction_deg"),
+                chain_frames={last - last % k, *pushed[-1:]},
+                cell_diameters=stress_cell_diameters, width_diameters=stress_width_diameters)
     result = Analysis(
         path=run.path, frames_per_cycle=k, n_cycles=n_cycles, positions_last=positions[-1],
         radius=radius, wall_x=wall_x, field=fld, psi=psi, div=div, push=push, pull=pull,
         tracks=track_table, msd=msd, D=D, region=region, surface=surface,
-        surface_x=surface_x, surface_h=surface_h, failure=failure, force=force, theory=theory)
+        surface_x=surface_x, surface_h=surface_h, failure=failure, force=force, theory=theory,
+        stress=stress)
     result.metrics = run_metrics(result, run, manifest, bin_size, window, layer, diffusion_info,
                               rho_bulk, (packing, packing_last), thickness, wall_source,
                               metrics_warnings)

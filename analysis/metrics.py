@@ -108,8 +108,46 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
     if (m.get("D_bias_estimate") or 0) > 0.1:
         notes.append(f"D is biased low by up to ~{100 * m['D_bias_estimate']:.0f}% (few samples "
                      "per cell of the mean-flow fit); run more cycles or grains")
+    m.update(_stress_metrics(res.stress, k))
     m["warnings"] = notes
     return jsonable(m)
+
+
+STRESS_KEYS = ("stress_frames", "stress_cell_m", "stress_width_m", "wall_force_contacts_rel_error",
+               "wall_force_contacts_frames", "overburden_rel_error", "overburden_bulk_rel_error",
+               "overburden_rows", "stress_asymmetry_rest", "failure_fraction_pushed",
+               "failure_fraction_pulled")
+
+
+def _stress_metrics(stress, k) -> dict:
+    """The checks of the coarse-grained stress (keys STRESS_KEYS, None without contacts):
+    the bulldozer contacts' summed fx against P (largest relative error over the rated frames),
+    sigma_zz against the weight above in the settled pile at frame 0 (largest relative error of
+    a row; against g int rho dz and against rho_bulk g h), the asymmetry at rest, and the part of
+    the pile (cells dense enough for phi_mob) at failure at the last pushed and pulled frames."""
+    out = {key: None for key in STRESS_KEYS}
+    if stress is None:
+        return out
+    out.update(stress_frames=len(stress.frames), stress_cell_m=stress.cell_m,
+               stress_width_m=stress.width_m, stress_asymmetry_rest=stress.asymmetry_rest)
+    wf = stress.wall_force
+    if wf is not None and wf["rated"].any():
+        out["wall_force_contacts_rel_error"] = float(wf.loc[wf["rated"], "rel_error"].max())
+        out["wall_force_contacts_frames"] = int(wf["rated"].sum())
+    ob = stress.overburden
+    if ob is not None and len(ob):
+        out["overburden_rows"] = len(ob)
+        out["overburden_rel_error"] = float((np.abs(ob["sigma_zz_Pa"] - ob["weight_Pa"]) / ob["weight_Pa"]).max())
+        out["overburden_bulk_rel_error"] = float(
+            (np.abs(ob["sigma_zz_Pa"] - ob["bulk_weight_Pa"]) / ob["bulk_weight_Pa"]).max())
+    if stress.failure is not None:
+        for name, phase in (("pushed", k // 2 if k % 2 == 0 else None), ("pulled", 0)):
+            rows = [i for i, f in enumerate(stress.frames) if phase is not None and f % k == phase]
+            if rows:
+                valid = np.isfinite(stress.phi_mob[rows[-1]])
+                if valid.any():
+                    out[f"failure_fraction_{name}"] = float(stress.failure[rows[-1]][valid].mean())
+    return out
 
 
 def _ratio(fld):

@@ -529,6 +529,8 @@ class Run:
     def contact_steps(self) -> dict[str, np.ndarray]:
         """The steps that have contact tables, per kind ("pair", "wall"), read from the file;
         empty arrays when the run was ingested without contacts."""
+        if not Path(self.path).is_file():
+            return {kind: np.zeros(0, np.int64) for kind in CONTACT_KINDS}
         with h5py.File(self.path, "r") as f:
             return {kind: _contact_steps(f, kind) for kind in CONTACT_KINDS}
 

@@ -98,6 +98,34 @@ def _write_group(g: h5py.Group, res) -> None:
         _table(g, "force", res.force.reset_index())
     if res.theory is not None:
         g.attrs["theory_json"] = json.dumps(jsonable(res.theory))
+    if getattr(res, "stress", None) is not None:
+        _write_stress(g.create_group("stress"), res.stress)
+
+
+STRESS_FIELDS = (("density", "kg/m^3"), ("sigma_xx", "Pa"), ("sigma_zz", "Pa"), ("sigma_xz", "Pa"),
+                 ("asymmetry", "Pa"), ("pressure", "Pa"), ("deviator", "Pa"), ("phi_mob", "deg"))
+
+
+def _write_stress(g: h5py.Group, stress) -> None:
+    """/analysis/stress: the coarse-grained fields (frames, nz, nx) of a `stress_stage.StressMaps`."""
+    g.attrs["description"] = ("coarse-grained stress of the frames with contacts, (frames, nz, nx) on the "
+                              "cell centres x, z; compression positive; sigma_xz the symmetric part")
+    for key in ("cell_m", "width_m", "thickness_m", "min_density_kg_m3"):
+        g.attrs[key] = float(getattr(stress, key))
+    g.attrs["phi_deg"] = np.nan if stress.phi_deg is None else float(stress.phi_deg)
+    _array(g, "x", stress.x, "m")
+    _array(g, "z", stress.z, "m")
+    _array(g, "frame", stress.frames)
+    _array(g, "step", stress.step)
+    for name, unit in STRESS_FIELDS:
+        _array(g, name, getattr(stress, name), unit)
+    if stress.failure is not None:
+        _array(g, "failure", stress.failure.astype(np.uint8), "1")
+    _array(g, "wall_fx_N", stress.wall_fx_N, "N")
+    if stress.wall_force is not None:
+        _table(g, "wall_force", stress.wall_force)
+    if stress.overburden is not None:
+        _table(g, "overburden", stress.overburden)
 
 
 def _array(group, name, data, unit=None):
@@ -116,7 +144,7 @@ def _field(group, fld, unit):
 
 
 _UNITS = (("_deg", "deg"), ("_rad", "rad"), ("_m", "m"), ("_N", "N"), ("_s", "s"),
-          ("_kg_m3", "kg/m^3"))
+          ("_kg_m3", "kg/m^3"), ("_Pa", "Pa"))
 
 
 def _table(group, name, table: pd.DataFrame):
