@@ -34,6 +34,10 @@ def write_figures(result, directory) -> list[Path]:
     makers = {"flow.png": flow_figure, "tracks.png": tracks_figure,
               "push_pull.png": push_pull_figure, "msd.png": msd_figure,
               "slope_force.png": slope_force_figure}
+    if getattr(result, "stress", None) is not None:  # a run with contacts
+        from .stress import STRESS_FIGURES
+
+        makers.update(STRESS_FIGURES)
     paths = []
     for name, make in makers.items():
         fig = make(result)
