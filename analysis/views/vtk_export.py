@@ -7,9 +7,11 @@
     out_dir/NAME/walls_000000.vtp     the bulldozer wall (and the lid) as closed boxes
     out_dir/NAME/glyphs_000000.vtp    with glyphs=True: each grain as a cylinder ("plates") or
                                       a sphere ("inplane") carrying the grain's point data
+    out_dir/NAME/contacts_000000.vtp  when the file has contacts at that frame: the force
+                                      network as a line set (below)
 
 The .pvd lists every frame at its physical time (the step number when the file has no time),
-the files of a frame as the parts `grains`, `walls`, `glyphs` of one multiblock dataset, with
+the files of a frame as the parts `grains`, `walls`, `glyphs`, `contacts` of one multiblock dataset, with
 paths relative to the .pvd. Point data of the grains, SI units: `id`, `species` (LIGGGHTS atom
 type), `radius` (m), `velocity` (m/s), `displacement_per_cycle` (m, since the previous frame of
 the same phase, zero in the first cycle), `displacement_total` (m, since the first frame), and
@@ -18,6 +20,13 @@ data of the walls: `object` (0 bulldozer wall, 1 lid). Field data of every file:
 `step`, `cycle`, `phase_rad`, `wall_x_m` (and `lid_x_m`, `lid_z_m`). Grains missing from a frame
 (id -1 in the HDF5 file) are left out of it. Every file is written under a temporary name and
 renamed; the .pvd last.
+
+The `contacts` part has one line per contact: grain-grain contacts from the centre of grain i
+to that of grain j, bulldozer contacts from the grain centre to the contact point on the wall.
+Cell data: `kind` (0 grain-grain, 1 bulldozer), `id_i`, `id_j` (the grain ids; id_j is -1 for
+the wall), `force_N` (vector: the force on grain i, N), `force_normal_N`,
+`force_tangential_N` (magnitudes, N), `overlap_m`. In ParaView, colour by `force_normal_N`,
+or apply the Tube filter with "Vary Radius: By Scalar" for widths by force.
 
 The pictures of the same frames are drawn by `analysis.views.render`.
 """
@@ -38,14 +47,16 @@ from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
 from ..errors import InvalidParameter
 from ..io.atomic import atomic_path, write_text_atomic
+from ..io.contacts import read_contacts_h5
 from ..io.h5md import Run, load
 
 COMPRESSIONS = ("none", "lz4", "zlib")
-PARTS = ("grains", "walls", "glyphs")
+PARTS = ("grains", "walls", "glyphs", "contacts")
+CONTACT_PAIR, CONTACT_WALL = 0, 1  # `kind` cell data of the contacts part
 WALL, LID = 0, 1  # `object` cell data of the walls part
 CYLINDER_SIDES = 12
 SPHERE_RINGS = 6  # latitude bands; twice as many meridians
-_FRAME_FILE = re.compile(r"(grains|walls|glyphs)_\d{6}\.vtp")
+_FRAME_FILE = re.compile(r"(grains|walls|glyphs|contacts)_\d{6}\.vtp")
 
 
 class ViewError(InvalidParameter):
@@ -227,7 +238,7 @@ def glyph_mesh(centres: np.ndarray, radius: np.ndarray, geo: WallGeometry,
 # VTK export
 
 def export_vtk(source: Run | str | Path, out_dir: str | Path, *, glyphs: bool = False,
-               compression: str = "none", name: str | None = None) -> Path:
+               compression: str = "none", name: str | None = None, contacts: bool = True) -> Path:
     """Write the run's frames as a VTK time series (layout in the module docstring); return the
     .pvd path.
 
@@ -236,6 +247,7 @@ def export_vtk(source: Run | str | Path, out_dir: str | Path, *, glyphs: bool = 
         (24 points per cylinder, 62 per sphere: some 10 MB a frame for 6000 grains).
     compression: of the appended binary data, one of COMPRESSIONS.
     name: of the .pvd and its folder (default: the HDF5 file's stem).
+    contacts: write the contacts part of the frames that have contacts in the file.
     """
     if compression not in COMPRESSIONS:
         raise ViewError("compression", compression, f"must be one of {', '.join(COMPRESSIONS)}")
@@ -249,6 +261,8 @@ def export_vtk(source: Run | str | Path, out_dir: str | Path, *, glyphs: bool = 
     times = frame_times(run)
     writer = _xml_writer(compression)
     written: list[tuple[float, str, str]] = []
+    contact_steps = {kind: set(int(s) for s in steps) for kind, steps in run.contact_steps.items()} \
+        if contacts else {"pair": set(), "wall": set()}
     for k in range(run.n_frames):
         fields = frame_fields(run, k)
         field_data = _frame_field_data(run, series, k, times[k])
@@ -258,6 +272,11 @@ def export_vtk(source: Run | str | Path, out_dir: str | Path, *, glyphs: bool = 
             parts.append(("walls", _walls_polydata(boxes, field_data)))
         if glyphs:
             parts.append(("glyphs", _glyphs_polydata(fields, geo, field_data)))
+        step = int(run.step[k])
+        if step in contact_steps["pair"]:
+            walls = read_contacts_h5(run.path, "wall", [step])[step] if step in contact_steps["wall"] else None
+            parts.append(("contacts", contacts_polydata(read_contacts_h5(run.path, "pair", [step])[step], walls,
+                                                        field_data)))
         for part, poly in parts:
             file = f"{part}_{k:06d}.vtp"
             _write_polydata(writer, poly, folder / file)
@@ -348,7 +367,7 @@ def _polydata(points: np.ndarray, offsets: np.ndarray, connectivity: np.ndarray,
                                                                               np.int64)
     cell_array.SetData(numpy_to_vtkIdTypeArray(off, deep=False),
                        numpy_to_vtkIdTypeArray(con, deep=False))
-    (poly.SetVerts if cells == "verts" else poly.SetPolys)(cell_array)
+    {"verts": poly.SetVerts, "lines": poly.SetLines, "polys": poly.SetPolys}[cells](cell_array)
     for key, values in point_data.items():
         poly.GetPointData().AddArray(_vtk_array(key, values))
     for key, value in field_data.items():
@@ -374,6 +393,33 @@ def _walls_polydata(boxes, field_data: dict) -> vtkPolyData:
     poly = _polydata(np.vstack(points), np.arange(0, quads.size + 1, 4), quads.ravel(), {},
                      field_data)
     poly.GetCellData().AddArray(_vtk_array("object", np.array(objects, np.int32)))
+    return poly
+
+
+def contacts_polydata(pairs, walls, field_data: dict) -> vtkPolyData:
+    """The force network of one frame as a line set (cell data in the module docstring): pair
+    and wall contact tables as `analysis.io.contacts` reads them (walls may be None)."""
+    tables = [(CONTACT_PAIR, pairs, ("x_i", "y_i", "z_i"), ("x_j", "y_j", "z_j"), "id_i", "id_j")]
+    if walls is not None:
+        tables.append((CONTACT_WALL, walls, ("x", "y", "z"), ("cx", "cy", "cz"), "id", None))
+    ends, cell = [], {n: [] for n in ("kind", "id_i", "id_j", "force_N", "force_normal_N",
+                                      "force_tangential_N", "overlap_m")}
+    for kind, t, a, b, id_i, id_j in tables:
+        n = len(t)
+        ends.append(np.stack([t[list(a)].to_numpy(), t[list(b)].to_numpy()], axis=1).reshape(-1, 3))
+        cell["kind"].append(np.full(n, kind, np.int32))
+        cell["id_i"].append(t[id_i].to_numpy(np.int64))
+        cell["id_j"].append(t[id_j].to_numpy(np.int64) if id_j else np.full(n, -1, np.int64))
+        cell["force_N"].append(t[["fx", "fy", "fz"]].to_numpy())
+        cell["force_normal_N"].append(np.linalg.norm(t[["fnx", "fny", "fnz"]].to_numpy(), axis=1))
+        cell["force_tangential_N"].append(np.linalg.norm(t[["ftx", "fty", "ftz"]].to_numpy(), axis=1))
+        cell["overlap_m"].append(t["overlap_m"].to_numpy())
+    points = np.concatenate(ends) if ends else np.zeros((0, 3))
+    n_lines = len(points) // 2
+    poly = _polydata(points, np.arange(0, 2 * n_lines + 1, 2), np.arange(2 * n_lines), {}, field_data,
+                     cells="lines")
+    for key, parts in cell.items():
+        poly.GetCellData().AddArray(_vtk_array(key, np.concatenate(parts)))
     return poly
 
 
