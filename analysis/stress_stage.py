@@ -131,8 +131,8 @@ def stress_maps(run: Run, *, diameter_m: float, thickness_m: float, grain_densit
             pairs = read_contacts_h5(f, "pair", [s])[s]
             walls = read_contacts_h5(f, "wall", [s])[s] if s in has_wall else None
             out = coarse_grain_frame(grid, grains, pairs, walls)
-            for name in fields:
-                fields[name].append(out[name])
+            for name, stack in fields.items():
+                stack.append(out[name])
             wall_fx.append(float(walls["fx"].sum()) if walls is not None else np.nan)
             if k in chain_frames:
                 chains[int(k)] = chain_segments(pairs)

@@ -15,7 +15,6 @@ from analysis import load, read_analysis
 from analysis.io.contacts import read_contact_dump, read_contacts_h5
 from analysis.physics.stress_checks import asymmetry, overburden_profile, wall_force_check
 
-
 # ------------------------------------------------------------------ synthetic checks
 
 def test_wall_force_check_rates_frames_and_gives_the_relative_error():

@@ -261,7 +261,7 @@ def export_vtk(source: Run | str | Path, out_dir: str | Path, *, glyphs: bool = 
     times = frame_times(run)
     writer = _xml_writer(compression)
     written: list[tuple[float, str, str]] = []
-    contact_steps = {kind: set(int(s) for s in steps) for kind, steps in run.contact_steps.items()} \
+    contact_steps = {kind: {int(s) for s in steps} for kind, steps in run.contact_steps.items()} \
         if contacts else {"pair": set(), "wall": set()}
     for k in range(run.n_frames):
         fields = frame_fields(run, k)
