@@ -13,6 +13,7 @@ from .physics import coulomb
 from .physics.convection import HALVES, X, Z, divergence_ratio, mean_speed
 from .physics.coulomb import predict
 from .physics.packing import psi6_mean
+from .physics.stress import failure_plane_angle_deg
 
 
 INERTIAL_DYNAMIC = 1e-2      # above: not quasi-static (flagged)
@@ -111,7 +112,7 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
     if (m.get("D_bias_estimate") or 0) > 0.1:
         notes.append(f"D is biased low by up to ~{100 * m['D_bias_estimate']:.0f}% (few samples "
                      "per cell of the mean-flow fit); run more cycles or grains")
-    m.update(_stress_metrics(res.stress, k))
+    m.update(_stress_metrics(res.stress, k, res.wall_x, m.get("h0_m")))
     m["warnings"] = notes
     return jsonable(m)
 
@@ -119,15 +120,17 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
 STRESS_KEYS = ("stress_frames", "stress_cell_m", "stress_width_m", "wall_force_contacts_rel_error",
                "wall_force_contacts_frames", "overburden_rel_error", "overburden_bulk_rel_error",
                "overburden_rows", "stress_asymmetry_rest", "failure_fraction_pushed",
-               "failure_fraction_pulled")
+               "failure_fraction_pulled", "alpha_stress_pushed_deg", "alpha_stress_pulled_deg")
 
 
-def _stress_metrics(stress, k) -> dict:
+def _stress_metrics(stress, k, wall_x=None, h0_m=None) -> dict:
     """The checks of the coarse-grained stress (keys STRESS_KEYS, None without contacts):
     the bulldozer contacts' summed fx against P (largest relative error over the rated frames),
     sigma_zz against the weight above in the settled pile at frame 0 (largest relative error of
     a row; against g int rho dz and against rho_bulk g h), the asymmetry at rest, and the part of
-    the pile (cells dense enough for phi_mob) at failure at the last pushed and pulled frames."""
+    the pile (cells dense enough for phi_mob) at failure at the last pushed and pulled frames,
+    and the angle of the plane through the wall's foot that fits the failure region's lower
+    boundary within 2 h0 of the wall (`failure_plane_angle_deg`), beside the kinematic alpha."""
     out = {key: None for key in STRESS_KEYS}
     if stress is None:
         return out
@@ -150,6 +153,10 @@ def _stress_metrics(stress, k) -> dict:
                 valid = np.isfinite(stress.phi_mob[rows[-1]])
                 if valid.any():
                     out[f"failure_fraction_{name}"] = float(stress.failure[rows[-1]][valid].mean())
+                if wall_x is not None and h0_m:
+                    frame = stress.frames[rows[-1]]
+                    out[f"alpha_stress_{name}_deg"] = failure_plane_angle_deg(
+                        stress.x, stress.z, stress.failure[rows[-1]], float(wall_x[frame]), 2 * h0_m)
     return out
 
 

@@ -248,3 +248,28 @@ def test_stress_of_a_pile_at_rest_is_symmetric(settled_frame):
     shear = np.abs(out["sigma_xz"] + out["sigma_zx"])[inside] / 2
     assert asym.mean() < 0.05 * scale
     assert shear.mean() > asym.mean()  # the check is not empty: the shear itself is resolved
+
+
+def test_failure_plane_angle_recovers_a_prescribed_plane():
+    from analysis.physics.stress import failure_plane_angle_deg
+
+    x = np.linspace(-0.01, 0.2, 85)
+    z = np.linspace(0.0, 0.1, 41)
+    for alpha in (20.0, 35.0, 50.0):
+        wedge = z[:, None] >= (x[None, :] - 0.0) * np.tan(np.radians(alpha))
+        got = failure_plane_angle_deg(x, z, wedge, 0.0, reach_m=0.1)
+        # the lowest cell at failure lies within one cell above the plane
+        assert got == pytest.approx(alpha, abs=2.0)
+    assert failure_plane_angle_deg(x, z, np.zeros((41, 85), bool), 0.0, 0.1) is None
+    with pytest.raises(ValueError, match="must be"):
+        failure_plane_angle_deg(x, z, np.zeros((3, 3), bool), 0.0, 0.1)
+
+
+def test_failure_plane_angle_ignores_failure_cells_cut_off_below_the_wedge():
+    from analysis.physics.stress import failure_plane_angle_deg
+
+    x = np.linspace(-0.01, 0.2, 85)
+    z = np.linspace(0.0, 0.1, 41)
+    wedge = z[:, None] >= x[None, :] * np.tan(np.radians(35.0))
+    wedge[:3, ::4] = True  # scattered cells at failure near the floor, under the wedge
+    assert failure_plane_angle_deg(x, z, wedge, 0.0, reach_m=0.1) == pytest.approx(35.0, abs=2.0)

@@ -184,6 +184,9 @@ def test_pushed_pile_is_more_mobilised_than_at_rest(stored):
     phi = stored["stress"]["phi_mob"]
     assert np.nanmedian(phi[1]) > np.nanmedian(phi[0])
     assert stored["metrics"]["failure_fraction_pushed"] > 0
+    # the failure region of the push reaches down to a plane through the wall's foot, rising
+    # into the pile (measured here: 22 deg, beside a kinematic 16 and Coulomb's 26)
+    assert 5 < stored["metrics"]["alpha_stress_pushed_deg"] < 60
 
 
 @pytest.mark.liggghts

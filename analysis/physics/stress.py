@@ -324,3 +324,31 @@ def failure_region(phi_mob_deg, phi_deg: float) -> np.ndarray:
         raise StressInputError(f"phi_deg = {phi_deg!r}: must be an angle in degrees within (0, 90)")
     phi_mob = np.asarray(phi_mob_deg, dtype=np.float64)
     return np.greater_equal(phi_mob, phi_deg, where=np.isfinite(phi_mob), out=np.zeros(phi_mob.shape, bool))
+
+
+def failure_plane_angle_deg(x_m, z_m, failure, wall_x_m: float, reach_m: float,
+                            min_columns: int = 3) -> float | None:
+    """The angle (deg, from the horizontal) of the plane through the wall's foot that best fits
+    the lower boundary of the failure region `failure` (nz, nx booleans on cell centres x_m, z_m,
+    z rising): in each column within `reach_m` of the wall's face, the run of failure cells that
+    starts at the column's highest one ends at the boundary (cells at failure deeper down, cut
+    off from that run, are not the wedge's); the plane z = (x - wall_x) tan(alpha) is fitted to
+    those boundary points by least squares. None when fewer than `min_columns` columns hold
+    failure cells."""
+    x_m, z_m, failure = np.asarray(x_m, float), np.asarray(z_m, float), np.asarray(failure, bool)
+    if failure.shape != (z_m.size, x_m.size):
+        raise StressInputError(f"failure has shape {failure.shape}: must be (nz, nx) = "
+                               f"({z_m.size}, {x_m.size})")
+    dx = x_m - wall_x_m
+    columns = np.flatnonzero((dx > 0) & (dx <= reach_m) & failure.any(axis=0))
+    if columns.size < min_columns:
+        return None
+    nz = z_m.size
+    from_top = failure[::-1, columns]                  # row 0 is the highest cell
+    top = np.argmax(from_top, axis=0)                  # the highest failure cell
+    below = np.arange(nz)[:, None] >= top[None, :]
+    ended = below & ~from_top                          # the first non-failure cell under it ends the run
+    bottom = np.where(ended.any(axis=0), np.argmax(ended, axis=0) - 1, nz - 1)
+    lowest = z_m[nz - 1 - bottom]
+    d = dx[columns]
+    return float(np.degrees(np.arctan2(np.dot(d, lowest), np.dot(d, d))))

@@ -14,10 +14,12 @@ import warnings
 from analysis.compute import analyze
 from analysis.errors import AnalysisError
 
+from ..errors import UsageError
 from ..flows.postprocess import run_file
 
 OPTIONS = {"frames_per_cycle": "--frames-per-cycle", "bin_size_m": "--bin-size",
-           "max_lag": "--max-lag"}
+           "max_lag": "--max-lag", "stress_cell_diameters": "--stress-cell",
+           "stress_width_diameters": "--stress-width"}
 
 
 def configure(p) -> None:
@@ -31,6 +33,12 @@ def configure(p) -> None:
                    help="grid spacing of the mean field in m (default 2.5 grain diameters)")
     p.add_argument("--max-lag", type=int, metavar="CYCLES",
                    help="largest MSD lag in cycles (default min(20, cycles / 2))")
+    p.add_argument("--stress-cell", type=float, metavar="D",
+                   help="cell of the coarse-grained stress, in grain diameters (default 0.5; runs "
+                        "with contacts)")
+    p.add_argument("--stress-width", type=float, metavar="D",
+                   help="kernel width (standard deviation) of the coarse-graining, in grain "
+                        "diameters (default 1)")
     p.add_argument("--figures", metavar="DIR", help="write the PNG figures into DIR")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
 
@@ -41,7 +49,7 @@ def main(args) -> int:
         try:
             metrics = analyze(run_file(args.source), frames_per_cycle=args.frames_per_cycle,
                               figures_dir=args.figures, bin_size_m=args.bin_size,
-                              max_lag=args.max_lag)
+                              max_lag=args.max_lag, **_stress_options(args))
         except AnalysisError as exc:  # the analysis' parameter names, as options
             message = str(exc)
             for name, option in OPTIONS.items():
@@ -85,3 +93,12 @@ def _table(m: dict) -> str:
     for path in m.get("figures", []):
         lines.append(f"  figure              {path}")
     return "\n".join(lines)
+
+
+def _stress_options(args) -> dict:
+    given = {"stress_cell_diameters": args.stress_cell, "stress_width_diameters": args.stress_width}
+    for key, value in given.items():
+        if value is not None and not 0 < value < 100:
+            raise UsageError(f"{OPTIONS[key]} = {value!r}: must be a number of grain diameters "
+                             "within (0, 100)")
+    return {k: v for k, v in given.items() if v is not None}
