@@ -29,10 +29,19 @@ def _rule(check, text: str, **extra):
     return {"check": check, "rule": text, **extra}
 
 
-positive = _rule(lambda v: v > 0, "must be > 0")
 non_negative = _rule(lambda v: v >= 0, "must be >= 0")
 angle = _rule(lambda v: 0 <= v < 89, "must be an angle in degrees within [0, 89)")
 fraction = _rule(lambda v: 0 <= v <= 1, "must lie within [0, 1]")
+# Physical ranges wide enough for any lab or field pile, narrow enough that nothing derived
+# from them overflows (1e300 m, 1e-300 m and the like are refused here, naming the key).
+length = _rule(lambda v: 0 < v <= 1e3, "must lie within (0, 1e3] m")
+grain_size = _rule(lambda v: 1e-6 <= v <= 1.0, "must lie within [1e-6, 1] m")
+density = _rule(lambda v: 1.0 <= v <= 1e5, "must lie within [1, 1e5] kg/m^3")
+duration = _rule(lambda v: 1e-6 <= v <= 1e6, "must lie within [1e-6, 1e6] s")
+# LIGGGHTS 3.8 reads `run N` and every output interval (thermo, dump, fix print every N) as a
+# 32-bit int: `run 2147483648` stops with "Invalid run command N value", `thermo 2147483648`
+# with "Illegal thermo command" (checked with /usr/bin/liggghts)
+INT32_MAX = 2**31 - 1
 
 
 def spec(rule=None, default=dataclasses.MISSING, doc: str = ""):
@@ -46,8 +55,8 @@ def spec(rule=None, default=dataclasses.MISSING, doc: str = ""):
 
 @dataclass(frozen=True)
 class Geometry:
-    length_m: float = spec(positive, doc="length of the pile from the wall's rest position to the far wall")
-    height_m: float = spec(positive, doc="pile height at the wall, h0")
+    length_m: float = spec(length, doc="length of the pile from the wall's rest position to the far wall")
+    height_m: float = spec(length, doc="pile height at the wall, h0")
     initial_slope_deg: float = spec(_rule(lambda v: -30 <= v <= 45, "must lie within [-30, 45] degrees"), 0.0,
                                     doc="slope beta of the initial free surface, rising away from the wall "
                                         "(e.g. the theory's beta_cyclic, to skip transient cycles)")
@@ -55,11 +64,11 @@ class Geometry:
 
 @dataclass(frozen=True)
 class Grains:
-    diameter_m: float = spec(positive, doc="mean grain diameter D")
-    density_kg_m3: float = spec(positive, doc="density of the grain material")
+    diameter_m: float = spec(grain_size, doc="mean grain diameter D")
+    density_kg_m3: float = spec(density, doc="density of the grain material")
     polydispersity: float = spec(_rule(lambda v: 0 <= v < 0.5, "must lie within [0, 0.5)"), 0.1,
                                  doc="half-width of the uniform diameter distribution, relative to D")
-    length_m: float | None = spec(positive, None,
+    length_m: float | None = spec(grain_size, None,
                                   doc="cylinder length L (the layer thickness); default D")
 
 
@@ -83,8 +92,9 @@ class Material:
 
 @dataclass(frozen=True)
 class Bulldozer:
-    amplitude_m: float = spec(positive, doc="peak-to-peak stroke x0")
-    period_s: float = spec(positive, doc="cycle period T")
+    amplitude_m: float = spec(_rule(lambda v: 1e-9 <= v <= 1e3, "must lie within [1e-9, 1e3] m"),
+                              doc="peak-to-peak stroke x0")
+    period_s: float = spec(duration, doc="cycle period T")
     cycles: int = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"))
     waveform: str = spec(_rule(lambda v: v in WAVEFORMS, f"must be one of {', '.join(WAVEFORMS)}"),
                          "cosine", doc="wall motion x(t): cosine = x0 (1 - cos wt)/2; triangle = constant speed")
@@ -92,7 +102,9 @@ class Bulldozer:
 
 @dataclass(frozen=True)
 class Lid:
-    mass_kg: float = spec(positive, doc="mass of the free lid resting on the pile (per layer)")
+    mass_kg: float = spec(_rule(lambda v: 0 < v <= 1e6, "must lie within (0, 1e6] kg"),
+                          doc="mass of the free lid resting on the pile (per layer); at most "
+                              "10 times the pile's")
 
 
 @dataclass(frozen=True)
@@ -110,15 +122,19 @@ class Model:
 
 @dataclass(frozen=True)
 class Numerics:
-    rayleigh_fraction: float = spec(_rule(lambda v: 0 < v <= 0.3, "must lie within (0, 0.3]: above, contacts are unresolved"),
+    rayleigh_fraction: float = spec(_rule(lambda v: 0.01 <= v <= 0.3,
+                                          "must lie within [0.01, 0.3]: above, contacts are unresolved; "
+                                          "below, a contact takes thousands of steps for nothing"),
                                     0.15, doc="timestep as a fraction of the Rayleigh time of the smallest grain")
-    timestep_s: float | None = spec(positive, None, doc="explicit timestep; must respect the Rayleigh limit")
-    settle_s: float = spec(positive, 0.4, doc="time to settle the filled pile under gravity (twice: before and after trimming)")
+    timestep_s: float | None = spec(_rule(lambda v: 1e-12 <= v <= 1.0, "must lie within [1e-12, 1] s"), None,
+                                    doc="explicit timestep; within [0.01, 0.3] of the Rayleigh time")
+    settle_s: float = spec(duration, 0.4, doc="time to settle the filled pile under gravity (twice: before and after trimming)")
     skin_diameters: float = spec(_rule(lambda v: 0.05 <= v <= 2, "must lie within [0.05, 2]"), 0.3,
                                  doc="neighbour skin in grain diameters")
     np: int = spec(_rule(lambda v: 1 <= v <= 1024, "must be an integer within [1, 1024]"), 1,
                    doc="MPI processes (mpirun -np)")
-    thermo_every: int | None = spec(_rule(lambda v: v >= 1, "must be >= 1"), None,
+    thermo_every: int | None = spec(_rule(lambda v: 1 <= v <= INT32_MAX,
+                                          f"must be an integer within [1, {INT32_MAX}] (LIGGGHTS' int)"), None,
                                     doc="thermo output interval in steps; default about 1% of a stage")
 
 
@@ -289,7 +305,25 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
         problems += _cylinder_problems(scene)
     if problems:
         raise SceneError(problems, source)
-    d = derive(scene)
+    try:
+        d = derive(scene)
+    except (OverflowError, ZeroDivisionError, ValueError) as exc:  # a combination of extremes
+        raise SceneError([("scene", scene.name, f"its values overflow the derived quantities ({exc}): "
+                           "bring the lengths, times and the timestep closer to a granular pile's")],
+                         source) from None
+    problems += _integer_problems(scene, d)
+    if scene.numerics.timestep_s is not None and d.rayleigh_fraction < MIN_RAYLEIGH_FRACTION:
+        problems.append(("[numerics] timestep_s", scene.numerics.timestep_s,
+                         f"is {d.rayleigh_fraction:.3g} of the Rayleigh time ({d.rayleigh_time_s:.3g} s): "
+                         f"must be at least {MIN_RAYLEIGH_FRACTION} of it (smaller steps resolve nothing "
+                         "more and multiply the step counts)"))
+    if scene.lid is not None:
+        pile_kg = d.n_grains_estimate * d.grain_mass_kg
+        if scene.lid.mass_kg > LID_MAX_PILE_MASSES * pile_kg:
+            problems.append(("[lid] mass_kg", scene.lid.mass_kg,
+                             f"must be at most {LID_MAX_PILE_MASSES:g} times the pile's mass (about "
+                             f"{pile_kg:.3g} kg, so {LID_MAX_PILE_MASSES * pile_kg:.3g} kg): a heavier lid "
+                             "sinks into the pile and LIGGGHTS loses atoms"))
     if d.n_grains_estimate < 50:
         problems.append(("[geometry]", f"{g.length_m} x {g.height_m} m",
                          f"holds about {d.n_grains_estimate} grains of {gr.diameter_m} m: at least 50 are needed"))
@@ -320,6 +354,28 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
 
 
 CYLINDER_MAX_GAP = 1.2  # in lengths L: a wider gap lets the cylinders tilt out of the layer
+MIN_RAYLEIGH_FRACTION = 0.01
+# measured on the 154-grain test pile (E = 2e6 Pa, 0.018 kg): a lid of 11 pile masses ran with a
+# 15% overlap, one of 22 lost atoms inside LIGGGHTS ("Lost atoms: original 185 current 185")
+LID_MAX_PILE_MASSES = 10.0
+
+
+def _integer_problems(scene: Scene, d) -> list[tuple[str, object, str]]:
+    """Step counts and output intervals that LIGGGHTS reads as a 32-bit int, each named by the
+    key that sets it."""
+    b, num = scene.bulldozer, scene.numerics
+    why = (f"LIGGGHTS takes at most {INT32_MAX} steps in one run: fewer cycles, a shorter period "
+           "or a larger timestep")
+    checks = [
+        ("[bulldozer] period_s", b.period_s, 2 * b.cycles * d.steps_per_half_cycle,
+         f"with {b.cycles} cycles and a timestep of {d.timestep_s:.3g} s gives "
+         f"{2 * b.cycles * d.steps_per_half_cycle:.3g} steps in the cyclic stage; {why}"),
+        ("[numerics] settle_s", num.settle_s, d.settle_steps,
+         f"gives {d.settle_steps:.3g} steps per settling stage at a timestep of {d.timestep_s:.3g} s; {why}"),
+        ("[numerics] timestep_s", num.timestep_s if num.timestep_s is not None else d.timestep_s,
+         d.fill_steps, f"gives {d.fill_steps:.3g} steps for the fill stage; {why}"),
+    ]
+    return [(key, value, rule) for key, value, steps, rule in checks if steps > INT32_MAX]
 
 
 def _cylinder_problems(scene: Scene) -> list[tuple[str, object, str]]:
@@ -345,14 +401,43 @@ def load_scene(path: str | Path, overrides: dict[str, Any] | None = None) -> Sce
     """Read and validate a TOML scene file, with optional dotted-key overrides ("numerics.np": 2)."""
     path = Path(path)
     try:
-        text = path.read_text()
-    except OSError as e:
-        raise SceneError([("file", str(path), f"cannot be read: {e.strerror}")], str(path)) from e
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError([("file", str(path), f"is not valid TOML: {e}")], str(path)) from e
+        data = read_toml(path)
+    except TomlFileProblem as e:
+        raise SceneError([("file", str(path), e.rule)], str(path)) from None
     return scene_from_dict(apply_overrides(data, overrides or {}), source=str(path))
+
+
+class TomlFileProblem(ValueError):
+    """A TOML file that cannot be read, is not UTF-8 text or not TOML; `rule` says which."""
+
+    def __init__(self, rule: str):
+        super().__init__(rule)
+        self.rule = rule
+
+
+_BOMS = ((b"\xef\xbb\xbf", "a UTF-8 byte-order mark"), (b"\xff\xfe", "a UTF-16 byte-order mark"),
+         (b"\xfe\xff", "a UTF-16 byte-order mark"))
+
+
+def read_toml(path: Path) -> dict:
+    """A scene or study file's tables; TomlFileProblem names what is wrong with the file."""
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise TomlFileProblem(f"cannot be read: {e.strerror}") from None
+    for bom, what in _BOMS:
+        if raw.startswith(bom):
+            raise TomlFileProblem(f"starts with {what}: save it as UTF-8 without BOM")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw[:e.start].count(b"\n") + 1
+        raise TomlFileProblem(f"is not UTF-8 text (byte 0x{raw[e.start]:02x} on line {line}): "
+                              "save it as UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise TomlFileProblem(f"is not valid TOML: {e}") from None
 
 
 def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
@@ -395,10 +480,13 @@ def scene_reference() -> str:
             "- `cylinders`: `length_m` within [0.5, 2] diameters (default D), the gap (`plate_gap` times L) at most",
             f"  {CYLINDER_MAX_GAP} L, one MPI process, no lid;"
             " `end_spheres` only with cylinders;",
-            "- the timestep (given or derived) at most 0.3 of the Rayleigh time of the smallest grain;",
+            "- the timestep (given or derived) within [0.01, 0.3] of the Rayleigh time of the smallest grain;",
             "  it is then shortened so that a half period is a whole number of steps (the extremes fall on steps);",
             "- the peak wall acceleration x0/2 (2 pi / T)^2 below g;",
             "- a lid needs a pile longer than the stroke by at least 6 grain diameters, and a flat initial surface;",
+            f"  its mass at most {LID_MAX_PILE_MASSES:g} times the pile's (estimated grain count times grain mass);",
+            f"- every stage at most {INT32_MAX} steps (LIGGGHTS' `run N` is a 32-bit int), and so every",
+            "  output interval (thermo, dumps, the force series);",
             "- `output.contacts` not with cylinders.", ""]
     return "\n".join(out)
 

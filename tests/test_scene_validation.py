@@ -21,9 +21,9 @@ INVALID = [
     ({"colour": "red"}, "colour", "unknown key or table"),
     ({"grains.shape": "cube"}, "[grains] shape", "unknown key"),
     ({"geometry": DELETE}, "[geometry]", "table is required"),
-    ({"geometry.length_m": -0.1}, "[geometry] length_m", "must be > 0"),
+    ({"geometry.length_m": -0.1}, "[geometry] length_m", "(0, 1e3] m"),
     ({"geometry.height_m": "tall"}, "[geometry] height_m", "must be a number"),
-    ({"grains.diameter_m": 0.0}, "[grains] diameter_m", "must be > 0"),
+    ({"grains.diameter_m": 0.0}, "[grains] diameter_m", "[1e-6, 1] m"),
     ({"grains.diameter_m": DELETE}, "[grains] diameter_m", "is required"),
     ({"grains.polydispersity": 0.6}, "[grains] polydispersity", "[0, 0.5)"),
     ({"material.friction_deg": 95.0}, "[material] friction_deg", "[0, 89)"),
@@ -33,8 +33,8 @@ INVALID = [
     ({"material.youngs_modulus_pa": 10.0}, "[material] youngs_modulus_pa", "[1e4, 1e12]"),
     ({"material.rolling_friction": 1.5}, "[material] rolling_friction", "[0, 1)"),
     ({"bulldozer.amplitude_m": 0.06}, "[bulldozer] amplitude_m", "half the pile length"),
-    ({"bulldozer.amplitude_m": -0.01}, "[bulldozer] amplitude_m", "must be > 0"),
-    ({"bulldozer.period_s": 0.0}, "[bulldozer] period_s", "must be > 0"),
+    ({"bulldozer.amplitude_m": -0.01}, "[bulldozer] amplitude_m", "[1e-9, 1e3] m"),
+    ({"bulldozer.period_s": 0.0}, "[bulldozer] period_s", "[1e-6, 1e6] s"),
     ({"bulldozer.period_s": 0.02}, "[bulldozer] period_s", "must stay below g"),
     ({"bulldozer.cycles": 0}, "[bulldozer] cycles", "[1, 100000]"),
     ({"bulldozer.cycles": 2.5}, "[bulldozer] cycles", "must be an integer"),
@@ -45,13 +45,13 @@ INVALID = [
     ({"geometry.length_m": 0.045, "geometry.height_m": 0.025}, "[geometry]", "at least 50 are needed"),
     ({"geometry.height_m": 0.01}, "[geometry] height_m", "at least 4 of the largest grains"),
     ({"numerics.timestep_s": 1e-3}, "[numerics] timestep_s", "of the Rayleigh time"),
-    ({"numerics.rayleigh_fraction": 0.5}, "[numerics] rayleigh_fraction", "(0, 0.3]"),
+    ({"numerics.rayleigh_fraction": 0.5}, "[numerics] rayleigh_fraction", "[0.01, 0.3]"),
     ({"numerics.np": 0}, "[numerics] np", "[1, 1024]"),
     ({"numerics.np": 64}, "[numerics] np", "at least 50 grains per process"),
     ({"output.dump_format": "gzip"}, "[output] dump_format", "text, binary"),
     ({"output.dump_columns": ["x", "y", "z"]}, "[output] dump_columns", "including id"),
     ({"output.force_samples_per_cycle": 7}, "[output] force_samples_per_cycle", "even integer"),
-    ({"lid": {"mass_kg": -1.0}}, "[lid] mass_kg", "must be > 0"),
+    ({"lid": {"mass_kg": -1.0}}, "[lid] mass_kg", "(0, 1e6] kg"),
     ({"lid": {"mass_kg": 0.1}, "geometry.length_m": 0.06, "geometry.height_m": 0.05, "bulldozer.amplitude_m": 0.03},
      "[lid] mass_kg", "the lid needs a pile longer"),
     ({"geometry.length_m": float("nan")}, "[geometry] length_m", "finite"),
@@ -128,7 +128,7 @@ def test_cli_rejects_a_bad_scene_before_liggghts_starts(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "liggghts_driver.cli", "run", str(bad), "--out", str(out)],
                           capture_output=True, text=True)
     assert proc.returncode == 2
-    assert "[geometry] length_m = -1: must be > 0" in proc.stderr
+    assert "[geometry] length_m = -1: must lie within (0, 1e3] m" in proc.stderr
     assert "[grains]" in proc.stderr  # the missing tables are reported too
     assert not out.exists()
 

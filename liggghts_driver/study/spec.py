@@ -23,14 +23,13 @@ import hashlib
 import itertools
 import json
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..errors import InvalidInput, RunInterrupted, SceneError
 from ..runner import packing_key, scene_hash
-from ..scene import NAME_RE, Scene, apply_overrides, scene_from_dict
+from ..scene import NAME_RE, Scene, TomlFileProblem, apply_overrides, read_toml, scene_from_dict
 
 DEFAULT_ROOT = Path("runs")
 CLUSTER_KINDS = ("local", "slurm", "pbs")
@@ -139,11 +138,9 @@ def load_study(path: str | Path) -> Study:
     else:
         base_path = (path.parent / data["base"]).resolve()
         try:
-            base = tomllib.loads(base_path.read_text())
-        except OSError as e:
-            problems.append((None, {}, "base", data["base"], f"cannot be read ({base_path}): {e.strerror}"))
-        except tomllib.TOMLDecodeError as e:
-            problems.append((None, {}, "base", data["base"], f"is not valid TOML: {e}"))
+            base = read_toml(base_path)
+        except TomlFileProblem as e:
+            problems.append((None, {}, "base", data["base"], f"{e.rule} ({base_path})"))
     cluster = _cluster_spec(data.get("cluster", {}), problems)
     combos = _override_sets(data.get("grid"), data.get("runs"), problems)
     if problems:
@@ -161,11 +158,9 @@ def load_study(path: str | Path) -> Study:
 
 def _read_toml(path: Path, source: str) -> dict:
     try:
-        return tomllib.loads(path.read_text())
-    except OSError as e:
-        raise StudyError([(None, {}, "file", source, f"cannot be read: {e.strerror}")], source) from e
-    except tomllib.TOMLDecodeError as e:
-        raise StudyError([(None, {}, "file", source, f"is not valid TOML: {e}")], source) from e
+        return read_toml(path)
+    except TomlFileProblem as e:
+        raise StudyError([(None, {}, "file", source, e.rule)], source) from None
 
 
 def _cluster_spec(raw, problems) -> ClusterSpec:
