@@ -46,6 +46,10 @@ class RunInterrupted(EmbankmentError):
     """The run was stopped by the user (Ctrl-C or a signal); the run folder is marked so."""
 
 
+class RunFolderBusy(EmbankmentError):
+    """The run folder is locked by a live run (its driver holds the folder's lock file)."""
+
+
 class PostProcessError(EmbankmentError):
     """The LIGGGHTS run is done, but ingest or analysis after it failed (the run folder is kept)."""
 

@@ -12,17 +12,25 @@ A run folder holds everything of one run (the table in README.md says what each 
     contacts.dump     with output.contacts: grain-grain contacts at the strobe steps (`dump
                       local`), wall_contacts.dump those of the bulldozer
     manifest.json     what ran, how it ended and what it cost
+    .run.lock         locked (flock) by the driver for the whole run: pid and host of the holder
     <folder name>.h5  the H5MD file of the run (`embankment ingest`), with /analysis
     figures/, vtk/    the analysis' figures, the VTK series for ParaView
 
-Every file is written under a temporary name in the same folder and renamed once complete.
+Every file is written under a temporary name in the same folder (`.NAME.PID.tmp`) and renamed
+once complete; temporaries whose process is gone are removed when a run starts.
 """
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import json
 import os
+import re
+import socket
 from pathlib import Path
+
+from .errors import RunFolderBusy
 
 MANIFEST = "manifest.json"
 SCENE_FILE = "scene.json"
@@ -37,6 +45,8 @@ FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
 PID_FILE = "liggghts.pid"
+LOCK_FILE = ".run.lock"
+FORCED_RESTART_GLOB = "restart_forced_liggghts_*.data"  # LIGGGHTS writes these on SIGINT/SIGTERM
 FIGURES_DIR = "figures"
 VTK_DIR = "vtk"
 FORCE_COLUMNS = ("step", "time_s", "wall_x_m", "P_N", "Fz_N")  # wall_force.txt, in order
@@ -92,6 +102,90 @@ def write_json_atomic(path: str | Path, data: dict) -> None:
     write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False, default=str) + "\n")
 
 
+_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.tmp(?P<suffix>\.[^.]*)?$")
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process of this id exists on this host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(directory: str | Path, name: str | None = None) -> list[Path]:
+    """Remove the `.NAME.PID.tmp` files (of `name` only, if given) whose writer process is gone;
+    return what was removed. A live writer's temporary is left alone."""
+    removed = []
+    try:
+        entries = list(Path(directory).iterdir())
+    except OSError:
+        return removed
+    for path in entries:
+        m = _TEMPORARY.match(path.name)
+        if not m or (name is not None and m["name"] != name) or pid_alive(int(m["pid"])):
+            continue
+        with contextlib.suppress(OSError):
+            path.unlink()
+            removed.append(path)
+    return removed
+
+
+def lock_holder(directory: str | Path) -> str:
+    """Who holds the folder's lock, as its lock file says ("pid 123 on host h"), or "unknown"."""
+    try:
+        text = (Path(directory) / LOCK_FILE).read_text(errors="replace").split()
+    except OSError:
+        return "an unknown process"
+    return f"process {text[0]} on {text[1]}" if len(text) >= 2 else "an unknown process"
+
+
+def is_locked(directory: str | Path) -> bool:
+    """Whether a live run holds the folder's lock (a `running` manifest without it is stale)."""
+    try:
+        fd = os.open(Path(directory) / LOCK_FILE, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError as exc:
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            return True
+        raise
+    finally:
+        os.close(fd)
+    return False
+
+
+@contextlib.contextmanager
+def run_lock(directory: str | Path):
+    """Hold the run folder's lock (`flock` on `.run.lock`) for the block; the kernel releases it
+    when the holder dies. Raise RunFolderBusy naming the holder if a live run has it."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fd = os.open(directory / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise
+            raise RunFolderBusy(f"{directory} is being run by {lock_holder(directory)}: wait for it "
+                                "to end, or stop it (--force does not replace a live run)") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+        yield
+    finally:
+        os.close(fd)  # releases the lock; the file stays (removing it would race a new holder)
+
+
+def forced_restart_files(directory: str | Path) -> list[Path]:
+    return sorted(Path(directory).glob(FORCED_RESTART_GLOB))
+
+
 def read_manifest(directory: str | Path) -> dict | None:
     """The folder's manifest, or None when it has none (or an unreadable one)."""
     try:
@@ -102,6 +196,28 @@ def read_manifest(directory: str | Path) -> dict | None:
 
 def write_manifest(directory: str | Path, manifest: dict) -> None:
     write_json_atomic(Path(directory) / MANIFEST, manifest)
+
+
+def write_manifest_last_resort(directory: str | Path, manifest: dict) -> bool:
+    """Record how a run ended even on a full disk: atomically if possible, else by rewriting the
+    old manifest in place; False if neither worked (the lock then tells a reader it is stale)."""
+    try:
+        write_manifest(directory, manifest)
+        return True
+    except OSError:
+        pass
+    # compact, and padded to the old file's size: no new blocks, so the write cannot end half-way
+    text = json.dumps(manifest, default=str, separators=(",", ":")).encode()
+    path = Path(directory) / MANIFEST
+    try:
+        size = path.stat().st_size
+        if len(text) > size:
+            return False
+        with open(path, "r+b") as f:
+            f.write(text + b" " * (size - len(text)))
+        return True
+    except OSError:
+        return False
 
 
 def ingest_inputs(directory: str | Path) -> dict:

@@ -5,7 +5,9 @@ it ended and what it cost.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -19,13 +21,16 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import deck
+from . import deck, provenance
 from .derived import Derived, derive
-from .errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunInterrupted
+from .errors import (EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunFolderBusy,
+                     RunInterrupted)
 from .progress import LogWatcher
 from .runfolder import (DECK_FILE, FILL_FILE, FORCE_FILE, LOG_FILE, MANIFEST, PACKING_FILE, PID_FILE,
-                        SCENE_FILE, SCREEN_FILE, SETTLED_FILE, WALL_STL, atomic_path, output_files,
-                        read_manifest, strobe_file, write_json_atomic, write_text_atomic)
+                        SCENE_FILE, SCREEN_FILE, SETTLED_FILE, WALL_STL, atomic_path, forced_restart_files,
+                        hdf5_path, output_files, pid_alive, read_manifest, remove_stale_temporaries,
+                        run_lock, strobe_file, write_json_atomic, write_manifest_last_resort,
+                        write_text_atomic)
 
 OVERLAP_WARN = 0.01  # of the mean diameter
 INSTALL_HINT = ("install Debian's LIGGGHTS and Open MPI: "
@@ -108,7 +113,7 @@ def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_
     RunInterrupted; a bad exit raises LiggghtsFailed quoting the ERROR line.
     """
     profile = profile or Profile()
-    cmd = profile.command(np)
+    cmd = _dies_with_driver(profile.command(np), np)
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     watcher = LogWatcher(total_steps=total_steps, steps_per_cycle=steps_per_cycle, enabled=progress)
     screen = directory / SCREEN_FILE
@@ -131,6 +136,9 @@ def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_
         except KeyboardInterrupt:
             _kill_group(proc)
             raise RunInterrupted(f"run in {directory} interrupted; LIGGGHTS stopped") from None
+        except BaseException:  # e.g. screen.txt on a full disk: LIGGGHTS must not run on unwatched
+            _kill_group(proc)
+            raise
         finally:
             if threading_is_main():
                 signal.signal(signal.SIGTERM, previous_term)
@@ -147,6 +155,16 @@ def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_
             reason = f"LIGGGHTS exited with status {returncode} and no ERROR line"
         raise LiggghtsFailed(reason, log if log.exists() else screen, returncode)
     return watcher
+
+
+def _dies_with_driver(cmd: list[str], np: int) -> list[str]:
+    """LIGGGHTS (or mpirun, which passes SIGTERM on to its ranks) gets a parent-death signal, so
+    it does not outlive a driver killed with SIGKILL. SIGKILL for LIGGGHTS itself: it takes SIGTERM
+    as "write a restart file and stop"."""
+    setpriv = shutil.which("setpriv")
+    if setpriv is None or Path(cmd[0]).name == "setpriv":
+        return cmd
+    return [setpriv, "--pdeathsig", "KILL" if np == 1 else "TERM", *cmd]
 
 
 def threading_is_main() -> bool:
@@ -223,9 +241,99 @@ def _previous_attempts(manifest: dict | None) -> list[dict]:
     if not manifest:
         return []
     keep = {k: manifest.get(k) for k in ("status", "reason", "started", "ended", "wall_s")}
+    if keep["status"] == "running":  # read under the lock: its driver is gone
+        keep.update(status="interrupted", reason=f"its driver (pid {manifest.get('driver_pid')} on "
+                    f"{manifest.get('host')}) ended without recording how the run ended")
     return manifest.get("previous_attempts", []) + [keep]
 
 
+def _holding_folder_lock(run):
+    """Around `run_scene`: the run folder's lock for the whole run; SIGTERM as Ctrl-C; a manifest
+    marked `failed` or `interrupted` for any failure; forced restart files removed; provenance
+    and the output files' sha256 added to a finished run's manifest."""
+
+    @functools.wraps(run)
+    def locked(scene, directory, *args, **kwargs):
+        directory = Path(directory)
+        if directory.exists() and not directory.is_dir():
+            raise EmbankmentError(f"{directory} is a file, not a run folder: give --out a folder")
+        with run_lock(directory), _sigterm_as_interrupt():
+            _refuse_live_liggghts(directory)
+            remove_stale_temporaries(directory)
+            try:
+                manifest = run(scene, directory, *args, **kwargs)
+            except BaseException as exc:
+                _mark_unfinished(directory, exc)
+                raise
+            finally:
+                remove_forced_restarts(directory)
+            if manifest.get("driver_pid") == os.getpid() and "provenance" not in manifest:
+                manifest = _record_provenance(directory, manifest)
+            return manifest
+
+    return locked
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    if not threading_is_main():
+        yield
+        return
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _refuse_live_liggghts(directory: Path) -> None:
+    """A LIGGGHTS left running by a driver that died (no parent-death signal) still writes here."""
+    try:
+        pid = int((directory / PID_FILE).read_text().strip())
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except (OSError, ValueError):
+        return
+    if pid_alive(pid) and b"liggghts" in cmdline:
+        raise RunFolderBusy(f"LIGGGHTS of an earlier run (pid {pid}) still runs in {directory}: "
+                            f"stop it (kill {pid}) before running there again")
+
+
+def _mark_unfinished(directory: Path, exc: BaseException) -> None:
+    """A manifest this driver left `running` becomes `interrupted` or `failed`, with the reason."""
+    manifest = read_manifest(directory)
+    if not manifest or manifest.get("status") != "running" or manifest.get("driver_pid") != os.getpid():
+        return
+    stopped = isinstance(exc, (KeyboardInterrupt, RunInterrupted))
+    manifest.update(status="interrupted" if stopped else "failed", ended=_now(),
+                    reason=str(exc) or type(exc).__name__,
+                    provenance=provenance.collect(liggghts_version(directory)))
+    write_manifest_last_resort(directory, manifest)
+
+
+def remove_forced_restarts(directory: Path) -> list[Path]:
+    """LIGGGHTS writes `restart_forced_liggghts_*.data` when it is stopped by a signal; they are
+    not checkpoints of this driver, so they go."""
+    removed = forced_restart_files(directory)
+    for path in removed:
+        path.unlink(missing_ok=True)
+    return removed
+
+
+def _record_provenance(directory: Path, manifest: dict) -> dict:
+    names = [*manifest.get("files", {}).values()]
+    if hdf5_path(directory).is_file():
+        names.append(hdf5_path(directory).name)
+    manifest["provenance"] = provenance.collect(manifest.get("liggghts_version"))
+    manifest["file_sha256"] = provenance.file_hashes(directory, names)
+    write_json_atomic(directory / MANIFEST, manifest)
+    return manifest
+
+
+@_holding_folder_lock
 def run_scene(scene, directory: str | Path, *, np: int | None = None, force: bool = False,
               profile: Profile | None = None, progress: bool | None = None, after=None,
               packing: str | Path | None = None) -> dict:
@@ -249,9 +357,7 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
         if old.get("status") == "done":
             # a finished run whose post-processing is missing or failed gets only that redone
             return old if after is None or "metrics" in old else _post_process(directory, old, after)
-        pid = old.get("driver_pid")
-        if old.get("status") == "running" and pid and _alive(pid) and old.get("host") == socket.gethostname():
-            raise EmbankmentError(f"{directory} is being run by process {pid}")
+        # a `running` manifest read under the folder's lock is stale: its driver is gone
     profile = profile or Profile()
     cmd = profile.command(np)  # fails early when the binary is missing
     for name in (strobe_file(scene.output.dump_format), FORCE_FILE, LOG_FILE, SCREEN_FILE, SETTLED_FILE,
@@ -309,12 +415,3 @@ def _post_process(directory: Path, manifest: dict, after) -> dict:
     write_json_atomic(directory / MANIFEST, manifest)
     return manifest
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
