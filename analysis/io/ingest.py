@@ -21,6 +21,7 @@ import pandas as pd
 from ..errors import IngestError
 from .dumps import dump_paths, is_binary, iter_frames
 from .h5md import H5MDWriter
+from .temporaries import remove_stale
 
 _UNIT_SUFFIXES = {"_m": "m", "_N": "N", "_s": "s", "_rad": "rad", "_deg": "deg"}
 
@@ -56,6 +57,7 @@ def ingest(dump: str | Path, out: str | Path, *, force: str | Path | None = None
                   force_columns=force_columns, manifest=manifest,
                   columns=tuple(columns) if columns else None, timestep_s=timestep_s)
     out = Path(out)
+    remove_stale(out)  # left by an ingest or analysis killed before it could clean up
     if out.exists() and not rewrite:
         try:
             return _write(inputs, out, compress_trajectory, threads, append=True)

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import AnalysisError
+from .temporaries import remove_stale, temporary_path
 
 
 GROUP = "analysis"
@@ -22,27 +23,30 @@ GROUP = "analysis"
 def write_analysis(path, res) -> None:
     """Store `res` (a `compute.Analysis`) under /analysis of the HDF5 file, replacing an older one.
 
-    Written into a temporary group first, which is renamed /analysis once complete: a failure
-    half-way leaves the older /analysis as it was.
+    The file itself is never opened for writing: the analysis goes into a copy of it
+    (`.NAME.PID.tmp`: every group but the older /analysis, copied as stored, chunks and filters
+    kept), renamed over it once complete. Whatever happens on the way (a full disk, a kill), the
+    trajectory and the older /analysis stay as they were; the copy needs as much free space as
+    the file.
     """
     path = Path(path)
-    tmp = f".{GROUP}.{os.getpid()}.tmp"
+    if not path.is_file():
+        raise AnalysisError(f"{path}: no such HDF5 file")
+    remove_stale(path)
+    tmp = temporary_path(path)
     try:
-        f = h5py.File(path, "r+")
+        with h5py.File(path, "r") as src, h5py.File(tmp, "w", libver=src.libver) as dst:
+            dst.attrs.update(src.attrs)
+            for name in src:
+                if name != GROUP:
+                    src.copy(src[name], dst, name=name)
+            _write_group(dst.create_group(GROUP), res)
+        os.replace(tmp, path)
     except OSError as exc:
-        raise AnalysisError(f"{path}: cannot be opened for writing ({exc})") from None
-    with f:
-        for name in [n for n in f if n.startswith(f".{GROUP}.") and n.endswith(".tmp")]:
-            del f[name]  # left by an interrupted earlier write
-        try:
-            _write_group(f.create_group(tmp), res)
-        except BaseException:
-            if tmp in f:
-                del f[tmp]
-            raise
-        if GROUP in f:
-            del f[GROUP]
-        f.move(tmp, GROUP)
+        raise AnalysisError(f"{path}: the analysis could not be written, the file is left as it "
+                            f"was ({exc})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _write_group(g: h5py.Group, res) -> None:
