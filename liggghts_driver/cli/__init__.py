@@ -1,14 +1,19 @@
 """The `embankment` command: one subcommand per module of this package, each with
 `configure(parser)` and `main(args) -> int`, and one error boundary for all of them.
 
-Exit codes: 0 done, 1 a run, a read or an analysis failed, 2 invalid input (scene, study,
-option), 3 LIGGGHTS not installed, 130 interrupted.
+Exit codes: 0 done, 1 a run, a read, a write or an analysis failed (a full disk, a read-only
+folder, a run folder locked by a live run), 2 invalid input (scene, study, option, a path that
+names a file where a folder is wanted), 3 LIGGGHTS not installed, 130 interrupted (Ctrl-C,
+SIGTERM).
 """
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import signal
 import sys
+import threading
 
 from analysis.errors import AnalysisError, InvalidParameter
 
@@ -37,13 +42,47 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return int(args._main(args) or 0)
+        with _sigterm_as_interrupt():
+            return int(args._main(args) or 0)
     except BaseException as exc:  # the one place where a failure becomes a message and a code
         message, code = describe(exc)
         if code is None:
             raise
         print(f"embankment {args.command}: {message}", file=sys.stderr)
         return code
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is so that writers clean up as after Ctrl-C."""
+
+
+class _sigterm_as_interrupt:
+    def __enter__(self):
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGTERM, self._raise)
+
+    @staticmethod
+    def _raise(signum, frame):
+        raise _Terminated
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGTERM, self.previous)
+
+
+# what to do about an OS error, by errno
+_OS_HINTS = {
+    errno.ENOSPC: "the disk is full: free space and run again (files written before are kept)",
+    errno.EDQUOT: "the disk quota is exceeded: free space and run again (files written before are kept)",
+    errno.EROFS: "the file system is read-only: choose another folder",
+    errno.EACCES: "no permission to write there: choose another folder",
+    errno.EPERM: "not permitted: choose another folder",
+    errno.ENOTDIR: "a path names a file where a folder is wanted",
+    errno.EISDIR: "a path names a folder where a file is wanted",
+    errno.EEXIST: "a file of that name is in the way",
+}
+_INPUT_ERRNOS = (errno.ENOTDIR, errno.EISDIR, errno.EEXIST)
 
 
 def describe(exc: BaseException) -> tuple[str, int | None]:
@@ -53,11 +92,17 @@ def describe(exc: BaseException) -> tuple[str, int | None]:
         return str(exc), exit_code(exc)
     if isinstance(exc, AnalysisError):
         return str(exc), 2 if isinstance(exc, InvalidParameter) or exc.option else 1
+    if isinstance(exc, _Terminated):
+        return "terminated (SIGTERM)", INTERRUPTED
     if isinstance(exc, KeyboardInterrupt):
         return "interrupted", INTERRUPTED
     if isinstance(exc, UnicodeDecodeError):
         return f"a file is not UTF-8 text ({exc.reason} at byte {exc.start})", 2
     if isinstance(exc, OSError):
         where = f"{exc.filename}: " if exc.filename else ""
-        return f"{where}{exc.strerror or exc}", 1
+        hint = _OS_HINTS.get(exc.errno)
+        text = f"{where}{exc.strerror or exc}" + (f" ({hint})" if hint else "")
+        return text, 2 if exc.errno in _INPUT_ERRNOS else 1
+    if isinstance(exc, MemoryError):
+        return "out of memory", 1
     return str(exc), None
