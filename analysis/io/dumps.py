@@ -345,12 +345,72 @@ def _parse_batch(path: Path, batch: list[_Span], threads: bool) -> Iterator[Fram
         columns = _arrow_columns(region, sample, names, total, threads)
         if columns is None:
             batch, columns = _careful_columns(path, batch, threads)
+    _check_finite_text(path, batch, columns)
     offset = 0
     for span in batch:
         h = span.header
         part = {n: v[offset:offset + h.natoms] for n, v in columns.items()}
         offset += h.natoms
         yield Frame(h.step, h.box, _sort_by_id(path, h.step, part), h.boundary, h.tilt)
+
+
+def _check_finite_text(path: Path, batch: list[_Span], columns: dict[str, np.ndarray]) -> None:
+    """NaN or inf in a frame (a run that blew up, a damaged file) is refused, naming its line."""
+    bad = [np.flatnonzero(~np.isfinite(v)) for n, v in columns.items() if v.dtype.kind == "f"]
+    bad = [b[0] for b in bad if b.size]
+    if not bad:
+        return
+    row = min(bad)
+    for span in batch:
+        if row < span.header.natoms:
+            raise DumpFormatError(_bad_line_message(path, span.header.step, "a value that is not "
+                                                    "finite (nan or inf)", row))
+        row -= span.header.natoms
+
+
+def _bad_line_message(path: Path, steps, what: str, row: int | None = None,
+                      names: tuple[str, ...] | None = None) -> str:
+    """`what`, at the file line where it is: the atom line `row` of the frame at `steps` (one
+    step), or (given `names`) the first atom line of those frames not holding one finite number
+    per column."""
+    steps = {steps} if isinstance(steps, int) else set(steps)
+    number, step, text = _find_line(path, steps, row, names)
+    if number is None:
+        return f"{path}: frame at step {min(steps)}: {what}"
+    return f"{path}: frame at step {step}, line {number} ({text.strip()[:80]!r}): {what}"
+
+
+def _find_line(path: Path, steps: set[int], row: int | None, names):
+    """A second, line by line, pass over the file, only to name the line of an error."""
+    with open(path, "rb") as fh:
+        current, section, k = None, None, -1  # the frame's step, the item being read, atom line
+        for number, raw in enumerate(fh, 1):
+            if raw.startswith(b"ITEM:"):
+                section = "step" if raw.startswith(_FRAME_START) else \
+                    "atoms" if raw.startswith(b"ITEM: ATOMS") else "other"
+                k = -1
+                continue
+            if section == "step":
+                text = raw.strip()
+                current = int(text) if text.lstrip(b"-").isdigit() else None
+                section = "other"
+                continue
+            if section != "atoms" or current not in steps:
+                continue
+            k += 1
+            if (row is not None and k == row) or (names is not None and not _numbers_line(raw, len(names))):
+                return number, current, raw.decode("ascii", "replace")
+    return None, None, ""
+
+
+def _numbers_line(raw: bytes, width: int) -> bool:
+    fields = raw.split()
+    if len(fields) != width:
+        return False
+    try:
+        return all(np.isfinite(float(v)) for v in fields)
+    except ValueError:
+        return False
 
 
 def _skip_row(row) -> str:
@@ -392,8 +452,10 @@ def _careful_columns(path: Path, batch: list[_Span], threads: bool):
     for span in batch:
         lines = span.lines()
         if lines != span.header.natoms:
-            raise DumpFormatError(f"{path}: frame at step {span.header.step} has {lines} atom "
-                                  f"lines where its header says {span.header.natoms}")
+            names = span.header.names
+            raise DumpFormatError(_bad_line_message(
+                path, span.header.step, f"{lines} atom lines where its header says "
+                f"{span.header.natoms}", None, names))
         if span.header.names != batch[0].header.names:
             raise DumpFormatError(f"{path}: frame at step {span.header.step} changes columns")
     names = batch[0].header.names
@@ -409,16 +471,19 @@ def _pandas_columns(path: Path, batch: list[_Span], data: bytes,
                     names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Any whitespace, any number format."""
     steps = f"{batch[0].header.step}..{batch[-1].header.step}"
+    in_batch = [span.header.step for span in batch]
     expected = sum(span.header.natoms for span in batch)
     if len(data.split()) != expected * len(names):
-        raise DumpFormatError(f"{path}: the atom lines of steps {steps} do not hold "
-                              f"{len(names)} values each ({' '.join(names)})")
+        raise DumpFormatError(_bad_line_message(
+            path, in_batch, f"atom lines that do not hold {len(names)} values each "
+            f"({' '.join(names)})", None, names))
     try:
         table = pd.read_csv(io.BytesIO(data), sep=r"\s+", header=None, names=list(names),
                             dtype=np.float64, engine="c")
     except (ValueError, pd.errors.ParserError) as exc:
-        raise DumpFormatError(f"{path}: cannot read the atom lines of steps {steps}: "
-                              f"{exc}") from None
+        raise DumpFormatError(_bad_line_message(
+            path, in_batch, f"atom lines that are not numbers ({exc})", None,
+            names)) from None
     columns = {}
     for name in names:
         values = table[name].to_numpy()
