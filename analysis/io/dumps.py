@@ -559,6 +559,7 @@ def iter_binary_frames(path: str | Path, columns: Sequence[str] | None = None,
             if skip:
                 continue
             table = values.reshape(natoms, size_one)
+            _check_binary(path, step, names, table, fh.tell() - 8 * total)
             cols = {n: table[:, j].astype(np.int64) if n in INTEGER_COLUMNS else table[:, j]
                     for j, n in enumerate(names)}
             boundary = tuple(BOUNDARY_CODES[flags[2 * k]] + BOUNDARY_CODES[flags[2 * k + 1]]
@@ -566,6 +567,26 @@ def iter_binary_frames(path: str | Path, columns: Sequence[str] | None = None,
             ordered = _sort_by_id(path, step, cols)
             yield Frame(step, np.array(box).reshape(3, 2), ordered, boundary, tilt,
                         table if ordered is cols else None)
+
+
+def _check_binary(path: Path, step: int, names: tuple[str, ...], table: np.ndarray,
+                  offset: int) -> None:
+    """Values a LIGGGHTS binary dump cannot hold in these columns: a non-finite value, or a
+    fraction in an integer column (the columns named in another order than the dump's)."""
+    for j, name in enumerate(names):
+        values = table[:, j]
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise DumpFormatError(f"{path}: frame at step {step}, atom row {bad[0]} (values from "
+                                  f"byte {offset}): {name} = {values[bad[0]]}, not finite")
+        if name in INTEGER_COLUMNS:
+            bad = np.flatnonzero((values != np.round(values)) | ((values < 1) if name == "id" else False))
+            if bad.size:
+                raise DumpFormatError(
+                    f"{path}: frame at step {step}: column {name} holds {values[bad[0]]:g}, not "
+                    f"{'an atom id' if name == 'id' else 'an integer'}: the columns given "
+                    f"({' '.join(names)}) are not in the dump's order; pass them as the deck's "
+                    "dump command lists them")
 
 
 def _binary_names(path: Path, columns: Sequence[str] | None, size_one: int) -> tuple[str, ...]:
