@@ -24,7 +24,7 @@ from pathlib import Path
 from . import deck, provenance
 from .derived import Derived, derive
 from .errors import (EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunFolderBusy,
-                     RunInterrupted)
+                     RunInterrupted, UsageError)
 from .progress import LogWatcher
 from .runfolder import (DECK_FILE, FILL_FILE, FORCE_FILE, LOG_FILE, MANIFEST, PACKING_FILE, PID_FILE,
                         SCENE_FILE, SCREEN_FILE, SETTLED_FILE, WALL_STL, atomic_path, forced_restart_files,
@@ -256,13 +256,15 @@ def _holding_folder_lock(run):
     def locked(scene, directory, *args, **kwargs):
         directory = Path(directory)
         if directory.exists() and not directory.is_dir():
-            raise EmbankmentError(f"{directory} is a file, not a run folder: give --out a folder")
+            raise UsageError(f"{directory} is a file, not a run folder: give --out a folder")
         with run_lock(directory), _sigterm_as_interrupt():
             _refuse_live_liggghts(directory)
             remove_stale_temporaries(directory)
             try:
                 manifest = run(scene, directory, *args, **kwargs)
             except BaseException as exc:
+                if isinstance(exc, OSError) and exc.filename is None:
+                    exc.filename = str(directory)  # e.g. screen.txt on a full disk: say where
                 _mark_unfinished(directory, exc)
                 raise
             finally:

@@ -95,8 +95,12 @@ class H5MDWriter:
                 self.abort()
                 raise
         else:
-            self._file = h5py.File(self._tmp, "w", libver=LIBVER)
-            self._write_metadata(author)
+            try:  # an interrupt here must not leave the temporary behind either
+                self._file = h5py.File(self._tmp, "w", libver=LIBVER)
+                self._write_metadata(author)
+            except BaseException:
+                self.abort()
+                raise
             self.timestep_s = timestep_s
             self._n = 0
             self._elements: dict[str, _Element] = {}

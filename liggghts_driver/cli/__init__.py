@@ -73,8 +73,8 @@ class _sigterm_as_interrupt:
 
 # what to do about an OS error, by errno
 _OS_HINTS = {
-    errno.ENOSPC: "the disk is full: free space and run again (files written before are kept)",
-    errno.EDQUOT: "the disk quota is exceeded: free space and run again (files written before are kept)",
+    errno.ENOSPC: "the disk is full: free space and run again; what was written before is kept",
+    errno.EDQUOT: "the disk quota is exceeded: free space and run again; what was written before is kept",
     errno.EROFS: "the file system is read-only: choose another folder",
     errno.EACCES: "no permission to write there: choose another folder",
     errno.EPERM: "not permitted: choose another folder",
