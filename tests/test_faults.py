@@ -146,9 +146,16 @@ def remount_read_only(path: Path) -> None:
     subprocess.run(["mount", "-o", "remount,ro", str(path)], check=True)
 
 
-def copy_into(src: Path, dst: Path) -> Path:
-    shutil.copytree(src, dst, ignore=shutil.ignore_patterns(LOCK_FILE))
+def copy_into(src: Path, dst: Path, *skip: str) -> Path:
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns(LOCK_FILE, *skip))
     return dst
+
+
+def disk_size(folder: Path, *skip: str, spare_kb: int) -> str:
+    """A tmpfs size holding the files of `folder` (in whole pages) and `spare_kb` more."""
+    files = [p for p in folder.rglob("*") if p.is_file() and not any(p.match(s) for s in skip)]
+    pages = sum(-(-p.stat().st_size // 4096) for p in files) + 4
+    return f"{pages * 4 + spare_kb}k"
 
 
 def a_frame(step: int, n: int = 30, seed: int = 0) -> Frame:
@@ -455,10 +462,8 @@ def test_a_full_disk_fails_the_run_with_a_message_and_a_consistent_folder(size, 
 
 @pytest.mark.liggghts
 def test_a_full_disk_during_ingest_keeps_the_run_folder(finished_run, tmp_path):
-    size = sum(p.stat().st_size for p in finished_run.rglob("*") if p.is_file()) - hdf5_path(finished_run).stat().st_size
-    with tmpfs(tmp_path / "disk", f"{(size // 4096 + 40) * 4}k") as disk:
-        folder = copy_into(finished_run, disk / "run")
-        hdf5_path(folder).unlink()
+    with tmpfs(tmp_path / "disk", disk_size(finished_run, "*.h5", spare_kb=16)) as disk:
+        folder = copy_into(finished_run, disk / "run", "*.h5")
         before = snapshot(folder)
         code, err = embankment("ingest", folder)
         assert code == 1, err
@@ -469,8 +474,7 @@ def test_a_full_disk_during_ingest_keeps_the_run_folder(finished_run, tmp_path):
 
 @pytest.mark.liggghts
 def test_a_full_disk_during_analysis_keeps_the_trajectory_and_the_older_analysis(finished_run, tmp_path):
-    size = sum(p.stat().st_size for p in finished_run.rglob("*") if p.is_file())
-    with tmpfs(tmp_path / "disk", f"{(size // 4096 + 8) * 4}k") as disk:
+    with tmpfs(tmp_path / "disk", disk_size(finished_run, spare_kb=32)) as disk:
         folder = copy_into(finished_run, disk / "run")
         before = snapshot(folder)
         code, err = embankment("analyze", folder, "--figures", folder / "figures")

@@ -319,6 +319,8 @@ class H5MDWriter:
         try:
             if getattr(self, "_file", None) is not None:
                 self._file.close()
+        except OSError:
+            pass  # it cannot be flushed (a full disk): it is dropped anyway
         finally:
             self._tmp.unlink(missing_ok=True)
 
@@ -327,7 +329,11 @@ class H5MDWriter:
 
     def __exit__(self, kind, exc, tb) -> None:
         if kind is None:
-            self.close()
+            try:
+                self.close()
+            except BaseException:  # e.g. a full disk when HDF5 flushes at close
+                self.abort()
+                raise
         else:
             self.abort()
 
