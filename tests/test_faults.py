@@ -73,11 +73,11 @@ def embankment(*args) -> tuple[int, str]:
     return code, err.getvalue()
 
 
-def spawn(*args, **kwargs) -> subprocess.Popen:
-    """The CLI as its own process, from this checkout."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+def spawn(*args, env: dict | None = None) -> subprocess.Popen:
+    """The CLI as its own process, from this checkout; `env` adds variables."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg", **(env or {}))
     return subprocess.Popen([sys.executable, "-m", "liggghts_driver.cli", *map(str, args)], cwd=ROOT,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def wait_for(predicate, timeout: float = 60.0, what: str = "condition"):
@@ -359,7 +359,10 @@ def test_sigkill_of_the_driver_takes_liggghts_with_it_and_a_rerun_finishes(tmp_p
     proc.wait()
     wait_for(lambda: not alive(pid), 15, "LIGGGHTS to die with its driver")
     assert read_manifest(folder)["status"] == "running" and not is_locked(folder)  # stale, and seen so
+    stale = folder / f".{DECK_FILE}.{dead_pid()}.tmp"  # as a driver killed while writing leaves it
+    stale.write_text("half a deck")
     code, err = embankment("run", scene, "--out", folder, "--no-post")
+    assert not stale.exists()
     assert code == 0, err
     manifest = read_manifest(folder)
     assert manifest["status"] == "done"
@@ -531,3 +534,31 @@ def test_an_ingest_killed_half_way_keeps_the_older_file_and_its_temporary_goes(s
     assert not tmp.exists()  # ... but the next ingest does
     with h5py.File(h5) as f:
         assert f["particles/trajectory/position/value"].shape[0] == 40
+
+
+# -- provenance; a scheduler that cannot be reached ------------------------------------------------
+
+@pytest.mark.liggghts
+def test_a_finished_run_records_its_software_and_the_sha256_of_its_outputs(finished_run):
+    manifest = read_manifest(finished_run)
+    prov = manifest["provenance"]
+    assert prov["python"] == ".".join(map(str, sys.version_info[:3]))
+    assert prov["numpy"] == np.__version__ and prov["h5py"] == h5py.__version__
+    assert prov["liggghts"] == manifest["liggghts_version"] and prov["host"] == manifest["host"]
+    assert prov["git_commit"] is None or len(prov["git_commit"].split("-")[0]) == 40
+    hashes = manifest["file_sha256"]
+    assert {"strobe.dump", "wall_force.txt", DECK_FILE, hdf5_path(finished_run).name} <= set(hashes)
+    for name in ("strobe.dump", "wall_force.txt", DECK_FILE):  # what no later command rewrites
+        assert hashes[name] == hashlib.sha256((finished_run / name).read_bytes()).hexdigest()
+
+
+def test_a_study_with_an_unreachable_scheduler_fails_with_a_message(tmp_path):
+    scene_file(tmp_path, name="base.toml")
+    study = tmp_path / "study.toml"
+    study.write_text('base = "base.toml"\n[grid]\n"model.seed" = [1, 2]\n')
+    proc = spawn("study", "run", study, "--scheduler", "tcp://127.0.0.1:9", "--runs", tmp_path / "runs",
+                 env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"})
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert err.strip().count("\n") == 0 and "tcp://127.0.0.1:9" in err, err
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").rglob(MANIFEST))
