@@ -524,11 +524,11 @@ def test_an_ingest_killed_half_way_keeps_the_older_file_and_its_temporary_goes(s
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == code, err
-    if sig == signal.SIGTERM:
-        assert "terminated" in err and not tmp.exists()
+    if sig == signal.SIGTERM:  # the ingest stops, or ends its file if the signal comes too late
+        assert err.strip() == "embankment ingest: terminated (SIGTERM)" and not tmp.exists()
     else:
         assert tmp.exists()  # nothing can clean up after SIGKILL ...
-    assert_kept(before, tmp_path) if sig == signal.SIGTERM else None
+        assert snapshot(tmp_path)[h5.name] == before[h5.name]
     assert load(h5).n_frames == 40
     assert embankment("ingest", dump, "--rewrite")[0] == 0
     assert not tmp.exists()  # ... but the next ingest does

@@ -42,8 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        with _sigterm_as_interrupt():
-            return int(args._main(args) or 0)
+        with _sigterm_as_interrupt() as term:
+            code = int(args._main(args) or 0)
+        if term.received:  # raised where it could not stop the command (inside a finaliser)
+            raise _Terminated
+        return code
     except BaseException as exc:  # the one place where a failure becomes a message and a code
         message, code = describe(exc)
         if code is None:
@@ -58,12 +61,13 @@ class _Terminated(KeyboardInterrupt):
 
 class _sigterm_as_interrupt:
     def __enter__(self):
-        self.previous = None
+        self.previous, self.received = None, False
         if threading.current_thread() is threading.main_thread():
             self.previous = signal.signal(signal.SIGTERM, self._raise)
+        return self
 
-    @staticmethod
-    def _raise(signum, frame):
+    def _raise(self, signum, frame):
+        self.received = True
         raise _Terminated
 
     def __exit__(self, *exc):
