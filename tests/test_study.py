@@ -234,7 +234,8 @@ def test_a_killed_worker_takes_its_liggghts_along_and_the_run_is_retried(study_d
     with pytest.raises(ProcessLookupError):
         os.kill(seen["liggghts"], 0)
     assert list(result.table["status"]) == ["done", "done"]
-    assert read_manifest(seen["run"])["previous_attempts"][-1]["status"] == "running"
+    killed = read_manifest(seen["run"])["previous_attempts"][-1]
+    assert killed["status"] == "interrupted" and "ended without recording" in killed["reason"]
 
 
 @pytest.mark.liggghts
