@@ -15,11 +15,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from analysis.compute import compute  # noqa: E402
-from analysis.io import store  # noqa: E402
-from analysis.io.h5md import load  # noqa: E402
-from liggghts_driver.provenance import file_hashes  # noqa: E402
-from bench_analysis import synthetic_run, write_h5  # noqa: E402
+from bench_analysis import synthetic_run, write_h5
+
+from analysis.compute import compute
+from analysis.io import store
+from analysis.io.h5md import load
+from liggghts_driver.provenance import file_hashes
 
 
 def median_time(fn, repeat: int) -> float:

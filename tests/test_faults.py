@@ -31,8 +31,15 @@ from analysis.io.dumps import Frame, write_binary_frame, write_text_frame
 from analysis.io.h5md import load
 from liggghts_driver import cli
 from liggghts_driver.deck import render_deck
-from liggghts_driver.runfolder import (DECK_FILE, LOCK_FILE, MANIFEST, PID_FILE, hdf5_path, is_locked,
-                                       read_manifest)
+from liggghts_driver.runfolder import (
+    DECK_FILE,
+    LOCK_FILE,
+    MANIFEST,
+    PID_FILE,
+    hdf5_path,
+    is_locked,
+    read_manifest,
+)
 from liggghts_driver.runner import run_scene
 from liggghts_driver.scene import TABLES, apply_overrides, scene_from_dict
 from tests.conftest import TINY
@@ -133,7 +140,7 @@ def tmpfs(path: Path, size: str, read_only: bool = False):
         pytest.skip("mounting a tmpfs (full disk, read-only folder) needs root")
     path.mkdir(parents=True, exist_ok=True)
     opts = f"size={size}" + (",ro" if read_only else "")
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)], capture_output=True, text=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)], check=False, capture_output=True, text=True)
     if done.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
     try:
