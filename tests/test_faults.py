@@ -471,13 +471,15 @@ def test_a_full_disk_fails_the_run_with_a_message_and_a_consistent_folder(size, 
 
 
 @pytest.mark.liggghts
-def test_a_full_disk_during_ingest_keeps_the_run_folder(finished_run, tmp_path):
-    with tmpfs(tmp_path / "disk", disk_size(finished_run, "*.h5", spare_kb=16)) as disk:
+@pytest.mark.parametrize("spare_kb", [16, 72])  # the write fails in a dataset, or as HDF5 closes
+def test_a_full_disk_during_ingest_keeps_the_run_folder(finished_run, tmp_path, spare_kb):
+    with tmpfs(tmp_path / "disk", disk_size(finished_run, "*.h5", spare_kb=spare_kb)) as disk:
         folder = copy_into(finished_run, disk / "run", "*.h5")
         before = snapshot(folder)
-        code, err = embankment("ingest", folder)
-        assert code == 1, err
-        assert "No space left on device" in err, err
+        proc = spawn("ingest", folder)  # the program itself: HDF5's shutdown once crashed it (SIGSEGV)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 1, err
+        assert "No space left on device" in err and len(err.strip().splitlines()) == 1, err
         assert_kept(before, folder)
         assert not hdf5_path(folder).exists()
 
@@ -487,9 +489,10 @@ def test_a_full_disk_during_analysis_keeps_the_trajectory_and_the_older_analysis
     with tmpfs(tmp_path / "disk", disk_size(finished_run, spare_kb=32)) as disk:
         folder = copy_into(finished_run, disk / "run")
         before = snapshot(folder)
-        code, err = embankment("analyze", folder, "--figures", folder / "figures")
-        assert code == 1, err
-        assert "No space left on device" in err, err
+        proc = spawn("analyze", folder, "--figures", folder / "figures")
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 1, err
+        assert "No space left on device" in err and len(err.strip().splitlines()) == 1, err
         assert_kept(before, folder)
         h5 = hdf5_path(folder)
         assert load(h5).n_frames == 3

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -41,18 +42,36 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # errors raised in finalisers while the command runs (Cython's finalisers print theirs
+    # through sys.excepthook as well)
+    ignored: list = []
+    hook, sys.unraisablehook = sys.unraisablehook, ignored.append
+    excepthook, sys.excepthook = sys.excepthook, lambda *exc_info: ignored.append(None)
     try:
         with _sigterm_as_interrupt() as term:
             code = int(args._main(args) or 0)
         if term.received:  # raised where it could not stop the command (inside a finaliser)
             raise _Terminated
+        for unraisable in ignored:  # a success: they may matter
+            if unraisable is not None:
+                hook(unraisable)
         return code
     except BaseException as exc:  # the one place where a failure becomes a message and a code
         message, code = describe(exc)
         if code is None:
             raise
+        # the one line says what failed; the finalisers' errors are its echoes (HDF5 objects of
+        # a file whose writes failed)
         print(f"embankment {args.command}: {message}", file=sys.stderr)
+        if argv is None and isinstance(exc, OSError):
+            # the program itself: end without the HDF5 library's shutdown, which can crash
+            # (SIGSEGV) on a file whose writes failed on a full disk
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
         return code
+    finally:
+        sys.unraisablehook, sys.excepthook = hook, excepthook
 
 
 class _Terminated(KeyboardInterrupt):
@@ -105,7 +124,7 @@ def describe(exc: BaseException) -> tuple[str, int | None]:
     if isinstance(exc, OSError):
         where = f"{exc.filename}: " if exc.filename else ""
         hint = _OS_HINTS.get(exc.errno)
-        text = f"{where}{exc.strerror or exc}" + (f" ({hint})" if hint else "")
+        text = " ".join(f"{where}{exc.strerror or exc}".split()) + (f" ({hint})" if hint else "")
         return text, 2 if exc.errno in _INPUT_ERRNOS else 1
     if isinstance(exc, MemoryError):
         return "out of memory", 1
