@@ -99,8 +99,12 @@ class H5MDWriter:
                 self.abort()
                 raise
         else:
-            self._file = h5py.File(self._tmp, "w", libver=LIBVER)
-            self._write_metadata(author)
+            try:  # an interrupt here must not leave the temporary behind either
+                self._file = h5py.File(self._tmp, "w", libver=LIBVER)
+                self._write_metadata(author)
+            except BaseException:
+                self.abort()
+                raise
             self.timestep_s = timestep_s
             self._n = 0
             self._elements: dict[str, _Element] = {}
@@ -324,6 +328,8 @@ class H5MDWriter:
         try:
             if getattr(self, "_file", None) is not None:
                 self._file.close()
+        except OSError:
+            pass  # it cannot be flushed (a full disk): it is dropped anyway
         finally:
             self._tmp.unlink(missing_ok=True)
 
@@ -332,7 +338,11 @@ class H5MDWriter:
 
     def __exit__(self, kind, exc, tb) -> None:
         if kind is None:
-            self.close()
+            try:
+                self.close()
+            except BaseException:  # e.g. a full disk when HDF5 flushes at close
+                self.abort()
+                raise
         else:
             self.abort()
 

@@ -24,6 +24,7 @@ from ..errors import IngestError
 from .contacts import ContactDumpError, contact_steps, iter_contact_dump, read_contacts_h5, write_contacts_h5
 from .dumps import dump_paths, is_binary, iter_frames
 from .h5md import H5MDWriter
+from .temporaries import remove_stale
 
 _UNIT_SUFFIXES = {"_m": "m", "_N": "N", "_s": "s", "_rad": "rad", "_deg": "deg"}
 
@@ -63,6 +64,7 @@ def ingest(dump: str | Path, out: str | Path, *, force: str | Path | None = None
                   columns=tuple(columns) if columns else None, timestep_s=timestep_s,
                   contacts={"pair": contacts, "wall": wall_contacts})
     out = Path(out)
+    remove_stale(out)  # left by an ingest or analysis killed before it could clean up
     if out.exists() and not rewrite:
         try:
             return _write(inputs, out, compress_trajectory, threads, append=True)

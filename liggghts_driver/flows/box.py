@@ -7,6 +7,7 @@ as the packing's. It needs the packing's macroscopic phi (`[material] bulk_frict
 """
 from __future__ import annotations
 
+from analysis.errors import InvalidParameter
 from analysis.physics.coulomb import box_holds_cyclic_wedge
 
 from ..scene import Scene
@@ -19,8 +20,11 @@ def wedge_warning(scene: Scene) -> str | None:
     if mat.bulk_friction_deg is None:
         return None
     phi_w = mat.bulk_wall_friction_deg if mat.bulk_wall_friction_deg is not None else mat.wall_friction_deg
-    check = box_holds_cyclic_wedge(g.length_m, g.height_m, mat.bulk_friction_deg, phi_w,
-                                   stroke_m=scene.bulldozer.amplitude_m)
+    try:
+        check = box_holds_cyclic_wedge(g.length_m, g.height_m, mat.bulk_friction_deg, phi_w,
+                                       stroke_m=scene.bulldozer.amplitude_m)
+    except InvalidParameter:  # angles at the edge of the theory's domain: no wedge to place
+        return None
     if check.holds is not False:
         return None
     return (f"warning: the Coulomb wedge at beta_cyclic = {check.beta_deg:.1f} deg (alpha = {check.alpha_deg:.1f} deg, "
