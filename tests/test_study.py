@@ -423,3 +423,21 @@ def test_an_mpi_run_gets_its_slots_in_a_slurm_job(study_dir, slurm):
     assert list(result.table["status"]) == ["done"], result.table["reason"][0]
     m = read_manifest(study_dir / "runs" / "s" / study.runs[0].id)
     assert m["np"] == 2 and " -np 2 " in m["command"]
+
+
+def test_status_shows_a_run_whose_driver_died_as_interrupted_and_a_locked_one_as_running(study_dir):
+    import socket
+
+    from liggghts_driver.runfolder import run_lock, write_manifest
+
+    study = load_study(write_study(study_dir / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.004]}))
+    root = study_dir / "runs"
+    for run in study.runs:
+        (root / study.name / run.id).mkdir(parents=True)
+        write_manifest(root / study.name / run.id, {"status": "running", "host": socket.gethostname()})
+    dead, alive = (root / study.name / r.id for r in study.runs)
+    with run_lock(alive):
+        table = summary_table(study, root).set_index("run_id")
+    assert table.loc[dead.name, "status"] == "interrupted"
+    assert "driver is gone" in table.loc[dead.name, "reason"]
+    assert table.loc[alive.name, "status"] == "running"

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import socket
 from pathlib import Path
 
-from ..runfolder import atomic_path, read_manifest
+from ..runfolder import atomic_path, is_locked, read_manifest
 from .spec import DEFAULT_ROOT, Study, flatten
 
 # manifest entries copied into the summary, after the run id and the override columns
@@ -26,6 +27,9 @@ def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
     rows = []
     for run in study.runs:
         m = read_manifest(study_dir / run.id) or {"status": "pending"}
+        if m.get("status") == "running" and m.get("host") == socket.gethostname() \
+                and not is_locked(study_dir / run.id):  # its driver died without a word
+            m = {**m, "status": "interrupted", "reason": "its driver is gone (the run folder is not locked)"}
         row = {"run_id": run.id, **{k: _cell(run.overrides.get(k)) for k in keys}}
         row.update({k: m.get(k) for k in MANIFEST_COLUMNS})
         row.update(packing_reused=bool(m.get("packing_source")), packing_key=run.packing_key,
