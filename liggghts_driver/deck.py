@@ -7,6 +7,7 @@ from importlib import resources
 import jinja2
 import numpy as np
 
+from . import checkpoints as ck
 from . import derived as dv
 from .derived import Derived, cylinder_layout, derive, next_prime
 from .errors import InvalidInput
@@ -92,7 +93,8 @@ def cylinders_context(scene: Scene, d: Derived) -> dict:
             "check_fraction": CYLINDER_CHECK_FRACTION}
 
 
-def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> dict:
+def context(scene: Scene, d: Derived | None = None, packing: bool = False, resume: ck.Plan | None = None,
+            directory=None) -> dict:
     d = d or derive(scene)
     mat = scene.material
     T = {"grain": dv.TYPE_GRAIN, "bulldozer": dv.TYPE_BULLDOZER, "floor": dv.TYPE_FLOOR,
@@ -133,12 +135,15 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False) -> di
         "pair_contact_columns": PAIR_CONTACT_COLUMNS, "wall_contact_columns": WALL_CONTACT_COLUMNS,
         "contact_delta_column": CONTACT_DELTA_COLUMN,
         "dump_format_line": _dump_format(columns) if scene.output.dump_format == "text" else "",
+        **ck.deck_context(scene, d, resume, directory), "kept": ck.KEPT,
     }
 
 
-def render_deck(scene: Scene, d: Derived | None = None, packing: bool = False) -> str:
-    """The deck; with `packing`, it starts from a settled pile (packing.data) instead of the lattice."""
-    return _environment().get_template(TEMPLATE).render(**context(scene, d, packing))
+def render_deck(scene: Scene, d: Derived | None = None, packing: bool = False, resume: ck.Plan | None = None,
+                directory=None) -> str:
+    """The deck; with `packing`, it starts from a settled pile (packing.data) instead of the lattice;
+    with a `resume` plan that goes on, from that checkpoint of the run folder `directory`."""
+    return _environment().get_template(TEMPLATE).render(**context(scene, d, packing, resume, directory))
 
 
 def wall_stl(scene: Scene, d: Derived | None = None) -> str:

@@ -11,6 +11,8 @@ A run folder holds everything of one run (the table in README.md says what each 
     wall_force.txt    `FORCE_COLUMNS` (and `LID_COLUMNS` with a lid) through every cycle
     contacts.dump     with output.contacts: grain-grain contacts at the strobe steps (`dump
                       local`), wall_contacts.dump those of the bulldozer
+    checkpoint.<step>.restart  LIGGGHTS restarts at the pulled-back extreme every few cycles (the
+                      last two kept), to resume or extend the run
     manifest.json     what ran, how it ended and what it cost
     <folder name>.h5  the H5MD file of the run (`embankment ingest`), with /analysis
     figures/, vtk/    the analysis' figures, the VTK series for ParaView
@@ -37,6 +39,8 @@ FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
 PID_FILE = "liggghts.pid"
+CHECKPOINT_TMP = ".checkpoint.tmp"         # write_restart writes here, then the deck renames it
+CHECKPOINT_GLOB = "checkpoint.*.restart"   # LIGGGHTS restarts at pulled-back extremes of the cyclic stage
 FIGURES_DIR = "figures"
 VTK_DIR = "vtk"
 FORCE_COLUMNS = ("step", "time_s", "wall_x_m", "P_N", "Fz_N")  # wall_force.txt, in order
@@ -46,6 +50,17 @@ LID_COLUMNS = ("lid_x_m", "lid_z_m")                            # then these, wi
 def strobe_file(dump_format: str) -> str:
     """The stroboscopic dump's name: LIGGGHTS writes its native binary format for `.bin`."""
     return "strobe.bin" if dump_format == "binary" else "strobe.dump"
+
+
+def checkpoint_file(step: int) -> str:
+    """The restart written at `step` of the cyclic stage (a whole number of cycles)."""
+    return f"checkpoint.{step}.restart"
+
+
+def resume_head(name: str) -> str:
+    """A binary dump's frames before a resume, while LIGGGHTS writes the rest (it cannot append
+    to a binary dump); joined back into `name` once the attempt ends."""
+    return f".{name}.head"
 
 
 def force_columns(lid: bool) -> tuple[str, ...]:

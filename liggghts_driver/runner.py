@@ -19,7 +19,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import deck
+from . import checkpoints, deck
 from .derived import Derived, derive
 from .errors import EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunInterrupted
 from .progress import LogWatcher
@@ -70,7 +70,8 @@ def packing_key(scene) -> str:
     return hashlib.sha256(json.dumps(part, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def write_input(scene, directory: Path, d: Derived | None = None, packing: Path | None = None) -> str:
+def write_input(scene, directory: Path, d: Derived | None = None, packing: Path | None = None,
+                resume: checkpoints.Plan | None = None) -> str:
     """Write the deck and its inputs into the run folder; return the deck's sha256.
 
     With `packing` (a settled pile written by an earlier run), the deck starts from a copy of it.
@@ -80,7 +81,7 @@ def write_input(scene, directory: Path, d: Derived | None = None, packing: Path 
     if packing is not None:
         with atomic_path(directory / PACKING_FILE) as tmp:
             shutil.copyfile(packing, tmp)
-    text = deck.render_deck(scene, d, packing=packing is not None)
+    text = deck.render_deck(scene, d, packing=packing is not None, resume=resume, directory=directory)
     write_text_atomic(directory / DECK_FILE, text)
     write_text_atomic(directory / WALL_STL, deck.wall_stl(scene, d))
     write_text_atomic(directory / FILL_FILE, deck.fill_data(scene, d))
@@ -222,27 +223,30 @@ def liggghts_version(directory: Path) -> str | None:
 def _previous_attempts(manifest: dict | None) -> list[dict]:
     if not manifest:
         return []
-    keep = {k: manifest.get(k) for k in ("status", "reason", "started", "ended", "wall_s")}
+    keep = {k: manifest.get(k) for k in ("status", "reason", "started", "ended", "wall_s", "resumed_from_cycle",
+                                         "extended_from_cycle")}
     return manifest.get("previous_attempts", []) + [keep]
 
 
 def run_scene(scene, directory: str | Path, *, np: int | None = None, force: bool = False,
               profile: Profile | None = None, progress: bool | None = None, after=None,
-              packing: str | Path | None = None) -> dict:
+              packing: str | Path | None = None, from_scratch: bool = False) -> dict:
     """Run one scene in `directory`; return its manifest.
 
     A run folder whose manifest says `done` for the same scene is left as it is unless `force`;
     a failed or interrupted one is started again. `after(directory, manifest)` runs once the
     LIGGGHTS run is done (ingest, analysis) and may return entries to add to the manifest.
     `packing`: the `settled.data` of a finished run with the same `packing_key`, to start from
-    instead of filling and settling again.
+    instead of filling and settling again. An unfinished run resumes from its last checkpoint and
+    a finished one asked for more cycles is extended (`checkpoints.plan_run`) unless `from_scratch`.
     """
     directory = Path(directory)
     d = derive(scene)
     np = np or scene.numerics.np
     shash = scene_hash(scene)
     old = read_manifest(directory)
-    if old and not force:
+    plan = checkpoints.plan_run(scene, d, directory, old, from_scratch=from_scratch or force)
+    if old and not force and plan.mode != "extend":
         if old.get("scene_sha256") != shash and old.get("status") == "done":
             raise EmbankmentError(f"{directory} holds a finished run of a different scene: "
                                   "use --force to replace it, or another --out")
@@ -254,13 +258,17 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
             raise EmbankmentError(f"{directory} is being run by process {pid}")
     profile = profile or Profile()
     cmd = profile.command(np)  # fails early when the binary is missing
-    for name in (strobe_file(scene.output.dump_format), FORCE_FILE, LOG_FILE, SCREEN_FILE, SETTLED_FILE,
-                 PACKING_FILE):
-        (directory / name).unlink(missing_ok=True)
+    if plan.goes_on:
+        checkpoints.prepare(directory, scene, plan)
+    else:
+        checkpoints.clear(directory)
+        for name in (strobe_file(scene.output.dump_format), FORCE_FILE, LOG_FILE, SCREEN_FILE, SETTLED_FILE,
+                     PACKING_FILE):
+            (directory / name).unlink(missing_ok=True)
     packing = Path(packing) if packing is not None else None
     if packing is not None and not packing.is_file():
         raise EmbankmentError(f"packing file {packing} does not exist")
-    deck_hash = write_input(scene, directory, d, packing)
+    deck_hash = write_input(scene, directory, d, packing, resume=plan)
     manifest = {
         "name": scene.name, "status": "running", "scene": scene.to_dict(), "scene_sha256": shash,
         "derived": d.to_dict(), "deck_sha256": deck_hash, "files": output_files(scene),
@@ -268,14 +276,20 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
         "started": _now(), "ended": None, "wall_s": None, "liggghts_version": None,
         "previous_attempts": _previous_attempts(old), "packing_key": packing_key(scene),
         "packing_source": str(packing) if packing is not None else None,
+        "resumed_from_cycle": plan.cycle if plan.mode == "resume" else None,
+        "extended_from_cycle": plan.cycle if plan.mode == "extend" else None,
+        "start_note": plan.note, "checkpoints": checkpoints.record(directory, d),
     }
     write_json_atomic(directory / MANIFEST, manifest)
     t0 = time.perf_counter()
-    total = (0 if packing else 2 * d.settle_steps) + (d.settle_steps if scene.lid else 0) + d.cycle_steps
+    total = (d.cycle_steps - plan.step if plan.goes_on else
+             (0 if packing else 2 * d.settle_steps) + (d.settle_steps if scene.lid else 0) + d.cycle_steps)
 
     def finish(status, **extra):
         manifest.update(status=status, ended=_now(), wall_s=round(time.perf_counter() - t0, 3),
-                        liggghts_version=liggghts_version(directory), **extra)
+                        liggghts_version=liggghts_version(directory),
+                        checkpoints=checkpoints.after_attempt(directory, scene, d),
+                        **extra)
         write_json_atomic(directory / MANIFEST, manifest)
 
     try:

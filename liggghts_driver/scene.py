@@ -120,6 +120,10 @@ class Numerics:
                    doc="MPI processes (mpirun -np)")
     thermo_every: int | None = spec(_rule(lambda v: v >= 1, "must be >= 1"), None,
                                     doc="thermo output interval in steps; default about 1% of a stage")
+    checkpoint_every_cycles: int = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"), 5,
+                                        doc="cycles between LIGGGHTS restarts (written at the pulled-back extreme, the "
+                                            "last two kept, and at the end of the run): a run that stops resumes from "
+                                            "the last one, a finished run is extended from its end")
 
 
 @dataclass(frozen=True)

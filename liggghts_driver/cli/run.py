@@ -16,13 +16,23 @@ def configure(p) -> None:
     p.add_argument("--np", type=int, help="MPI processes (overrides [numerics] np)")
     p.add_argument("--force", action="store_true", help="run again even if the folder holds a finished run")
     p.add_argument("--no-post", action="store_true", help="skip ingest and analysis after the run")
+    p.add_argument("--cycles", type=int, help="cycles (overrides [bulldozer] cycles); on a finished run folder "
+                   "with fewer cycles, extends it from its last checkpoint")
+    p.add_argument("--from-scratch", action="store_true",
+                   help="start an unfinished run folder again from the fill instead of resuming its last checkpoint")
 
 
 def main(args) -> int:
-    scene = load_scene(args.scene, {"numerics.np": args.np} if args.np is not None else None)
+    overrides = {k: v for k, v in (("numerics.np", args.np), ("bulldozer.cycles", args.cycles)) if v is not None}
+    scene = load_scene(args.scene, overrides or None)
     out = args.out or DEFAULT_RUNS / scene.name
-    manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run)
+    manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run,
+                         from_scratch=args.from_scratch)
     print(f"run folder: {out}")
+    for key, what in (("resumed_from_cycle", "resumed from the checkpoint of cycle"),
+                      ("extended_from_cycle", "extended from cycle")):
+        if manifest.get(key) is not None:
+            print(f"{what} {manifest[key]}")
     print(f"status: {manifest['status']}  grains: {manifest.get('grains')}  frames: {manifest.get('frames')}  "
           f"wall: {manifest.get('wall_s')} s  particle-steps/s: {manifest.get('particle_steps_per_s'):.3g}")
     for line in manifest.get("report", []):

@@ -1,0 +1,221 @@
+"""Long runs: checkpoints of the cyclic stage, resuming a killed run, extending a finished one."""
+from __future__ import annotations
+
+import os
+import signal
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from analysis.io.dumps import iter_frames
+from liggghts_driver import checkpoints as ck
+from liggghts_driver.derived import derive
+from liggghts_driver.errors import InvalidInput, LiggghtsFailed
+from liggghts_driver.runfolder import checkpoint_file, read_manifest, write_manifest
+from liggghts_driver.runner import run_scene
+from liggghts_driver.scene import apply_overrides, scene_from_dict
+
+# ---------------------------------------------------------------- without LIGGGHTS
+
+
+def test_checkpoints_fall_every_few_cycles_at_the_pulled_back_extreme_and_at_the_end(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 12, "numerics.checkpoint_every_cycles": 5}))
+    d = derive(scene)
+    spc = 2 * d.steps_per_half_cycle
+    assert ck.schedule(scene, d) == [5 * spc, 10 * spc, 12 * spc]
+
+
+def test_the_deck_keeps_the_last_two_checkpoints(tiny_dict, tmp_path):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 4, "numerics.checkpoint_every_cycles": 1}))
+    d = derive(scene)
+    ctx = ck.deck_context(scene, d, None, tmp_path)
+    spc = 2 * d.steps_per_half_cycle
+    assert [c["drop"] for c in ctx["checkpoints"]] == [None, None, checkpoint_file(spc), checkpoint_file(2 * spc)]
+
+
+def _text_frame(step: int, n: int = 3) -> str:
+    rows = "".join(f"{i + 1} 1 0.1 0 0.2\n" for i in range(n))
+    return (f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS ff ff ff\n0 1\n0 1\n0 1\n"
+            f"ITEM: ATOMS id type x y z\n{rows}")
+
+
+def _binary_frame(step: int, n: int = 3, size_one: int = 5) -> bytes:
+    head = struct.pack("<qqi6i6d", step, n, 0, *([0] * 6), *([0.0, 1.0] * 3))
+    return head + struct.pack("<ii", size_one, 1) + struct.pack("<i", n * size_one) + bytes(8 * n * size_one)
+
+
+def test_a_text_dump_is_cut_before_the_checkpoint_frame(tmp_path):
+    path = tmp_path / "strobe.dump"
+    path.write_text("".join(_text_frame(s) for s in (0, 10, 20, 30)) + "ITEM: TIMESTEP\n40\n")
+    ck._truncate_dump(path, "text", 20)
+    assert ck.frame_steps(path) == [0, 10]
+    assert path.read_text() == "".join(_text_frame(s) for s in (0, 10))
+
+
+def test_a_binary_dump_is_cut_before_the_checkpoint_frame_and_a_partial_frame_is_not_counted(tmp_path):
+    path = tmp_path / "strobe.bin"
+    whole = b"".join(_binary_frame(s) for s in (0, 10, 20))
+    path.write_bytes(whole + _binary_frame(30)[:-8])
+    assert ck.frame_steps(path, "binary") == [0, 10, 20]
+    ck._truncate_dump(path, "binary", 20)
+    assert path.read_bytes() == b"".join(_binary_frame(s) for s in (0, 10))
+
+
+def test_the_force_series_keeps_the_checkpoint_sample_and_drops_a_half_written_line(tmp_path):
+    path = tmp_path / "wall_force.txt"
+    path.write_text("# step time_s\n5 0.1\n10 0.2\n15 0.3\n2")
+    ck._truncate_force(path, 10)
+    assert path.read_text() == "# step time_s\n5 0.1\n10 0.2\n"
+
+
+# ---------------------------------------------------------------- with LIGGGHTS
+
+KILL_AT_CYCLE = 2
+
+
+def _wall(run):
+    data = np.loadtxt(run / "wall_force.txt", comments="#")
+    return data[:, 0].astype(int), data
+
+
+def _kill_after_checkpoint(run, step):
+    """SIGKILL LIGGGHTS once the checkpoint of `step` is in place (the run goes on meanwhile)."""
+    def watch():
+        for _ in range(6000):
+            pid_file = run / "liggghts.pid"
+            if (run / checkpoint_file(step)).exists() and pid_file.exists():
+                try:
+                    os.kill(int(pid_file.read_text()), signal.SIGKILL)
+                except (ProcessLookupError, ValueError):
+                    pass
+                return
+            time.sleep(0.01)
+    t = threading.Thread(target=watch)
+    t.start()
+    return t
+
+
+RESUMED = {
+    "inplane, text dumps and contacts": {"output.contacts": True},
+    "plates with a lid, binary dump": {"model.kind": "plates", "lid": {"mass_kg": 0.02}, "output.dump_format": "binary"},
+    "cylinders": {"model.kind": "cylinders"},
+}
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("overrides", RESUMED.values(), ids=RESUMED.keys())
+def test_a_killed_run_resumes_from_its_last_checkpoint_as_if_uninterrupted(tiny_dict, tmp_path, overrides):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 5, "numerics.checkpoint_every_cycles": 1,
+                                                        **overrides}))
+    d = derive(scene)
+    spc = 2 * d.steps_per_half_cycle
+    whole = run_scene(scene, tmp_path / "whole", progress=False)
+    run = tmp_path / "killed"
+    killer = _kill_after_checkpoint(run, KILL_AT_CYCLE * spc)
+    with pytest.raises(LiggghtsFailed, match="killed by signal 9"):
+        run_scene(scene, run, progress=False)
+    killer.join()
+    last = max(ck.kept(run)) // spc
+    assert KILL_AT_CYCLE <= last < scene.bulldozer.cycles
+
+    m = run_scene(scene, run, progress=False)
+    assert m["status"] == "done" and m["resumed_from_cycle"] == last
+    assert m["previous_attempts"][-1]["status"] == "failed"
+    assert m["grains"] == whole["grains"]
+    assert m["checkpoints"]["kept_cycles"] == [scene.bulldozer.cycles - 1, scene.bulldozer.cycles]
+    strobe = m["files"]["strobe"]
+    frames = list(iter_frames(run / strobe))
+    reference = list(iter_frames(tmp_path / "whole" / strobe))
+    assert [f.step for f in frames] == [f.step for f in reference] == list(range(0, d.cycle_steps + 1, spc // 2))
+    for f in frames:
+        assert len(f.columns["id"]) == whole["grains"]
+    resume_step = last * spc
+    np.testing.assert_array_equal(frames[2 * last].columns["x"], reference[2 * last].columns["x"])  # the checkpoint
+
+    steps, data = _wall(run)
+    ref_steps, ref = _wall(tmp_path / "whole")
+    np.testing.assert_array_equal(steps, ref_steps)  # no sample missing or repeated
+    extremes = steps % d.steps_per_half_cycle == 0
+    k = steps[extremes] // d.steps_per_half_cycle
+    np.testing.assert_allclose(data[extremes, 2], np.where(k % 2 == 1, scene.bulldozer.amplitude_m, 0.0), atol=1e-9)
+    np.testing.assert_array_equal(data[steps <= resume_step], ref[ref_steps <= resume_step])
+    # the cycles after the resume: the push force as the uninterrupted run's, within its run-to-run spread (~16%)
+    after = (steps > resume_step) & extremes & (steps // d.steps_per_half_cycle % 2 == 1)
+    assert np.mean(data[after, 3]) == pytest.approx(np.mean(ref[after, 3]), rel=0.3)
+    if scene.lid is not None:  # the lid's body goes on where it was: no jump at the resume
+        z = data[:, 6]
+        assert np.max(np.abs(np.diff(z))) < 0.2 * scene.grains.diameter_m
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    from tests.conftest import TINY
+
+    scene = scene_from_dict(apply_overrides(TINY, {"bulldozer.cycles": 2}))
+    run = tmp_path_factory.mktemp("extend") / "run"
+    run_scene(scene, run, progress=False)
+    return scene, run
+
+
+@pytest.mark.liggghts
+def test_a_finished_run_is_extended_to_more_cycles_and_post_processed_again(finished, tmp_path):
+    import shutil
+
+    from liggghts_driver.flows.postprocess import after_run
+
+    scene, first = finished
+    run = tmp_path / "run"
+    shutil.copytree(first, run)
+    before = list(iter_frames(run / "strobe.dump"))
+    longer = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 4}))
+    d = derive(longer)
+    m = run_scene(longer, run, progress=False, after=after_run)
+    assert m["status"] == "done" and m["extended_from_cycle"] == 2 and m["scene"]["bulldozer"]["cycles"] == 4
+    assert m["previous_attempts"][-1]["status"] == "done"
+    frames = list(iter_frames(run / "strobe.dump"))
+    assert [f.step for f in frames] == list(range(0, d.cycle_steps + 1, d.steps_per_half_cycle))
+    for a, b in zip(before, frames):
+        np.testing.assert_array_equal(a.columns["x"], b.columns["x"])
+    steps, data = _wall(run)
+    np.testing.assert_array_equal(steps, np.arange(1, len(steps) + 1) * d.steps_per_force_sample)
+    extremes = steps % d.steps_per_half_cycle == 0
+    k = steps[extremes] // d.steps_per_half_cycle
+    np.testing.assert_allclose(data[extremes, 2], np.where(k % 2 == 1, scene.bulldozer.amplitude_m, 0.0), atol=1e-9)
+    assert m["metrics"] and "post_error" not in m
+    from analysis import load
+
+    assert load(run / m["hdf5"]).positions.shape[0] == len(frames) == 9  # the HDF5 file ingested again
+    again = run_scene(longer, run, progress=False, after=after_run)
+    assert again["ended"] == m["ended"]  # done: nothing runs again
+
+
+@pytest.mark.liggghts
+def test_extending_refuses_fewer_cycles_or_another_scene(finished):
+    scene, run = finished
+    fewer = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 1}))
+    with pytest.raises(InvalidInput, match="cannot shorten"):
+        run_scene(fewer, run, progress=False)
+    other = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 3,
+                                                                 "amplitude_m": 0.004}))
+    from liggghts_driver.errors import EmbankmentError
+
+    with pytest.raises(EmbankmentError, match="different scene"):
+        run_scene(other, run, progress=False)
+
+
+@pytest.mark.liggghts
+def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp_path):
+    import shutil
+
+    scene, first = finished
+    run = tmp_path / "run"
+    shutil.copytree(first, run)
+    m = read_manifest(run)
+    m["status"] = "failed"
+    write_manifest(run, m)
+    longer = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 3}))
+    fresh = run_scene(longer, run, progress=False, from_scratch=True)
+    assert fresh["resumed_from_cycle"] is None and "stage=settle2" in (run / "screen.txt").read_text()
