@@ -30,6 +30,7 @@ from .runfolder import (CHECKPOINT_GLOB, CHECKPOINT_TMP, CONTACTS_FILE, FORCE_FI
                         atomic_path, checkpoint_file, resume_head, strobe_file)
 
 KEPT = 2  # checkpoints kept in a run folder
+EVERY_CYCLES = 5  # default numerics.checkpoint_every_cycles (its cost: docs/benchmarks.md)
 # scene keys that may differ between the run that wrote a checkpoint and the one that goes on from it
 FREE_KEYS = (("numerics", "np"), ("numerics", "checkpoint_every_cycles"), ("bulldozer", "cycles"))
 _CHECKPOINT_RE = re.compile(r"^checkpoint\.(\d+)\.restart$")
@@ -57,9 +58,13 @@ def steps_per_cycle(d) -> int:
 
 def schedule(scene, d) -> list[int]:
     """The steps of the cyclic stage at which the deck writes a checkpoint (the last: its end)."""
-    every = scene.numerics.checkpoint_every_cycles * steps_per_cycle(d)
+    every = every_cycles(scene) * steps_per_cycle(d)
     steps = list(range(every, d.cycle_steps, every))
     return steps + [d.cycle_steps]
+
+
+def every_cycles(scene) -> int:
+    return scene.numerics.checkpoint_every_cycles or EVERY_CYCLES
 
 
 def kept(directory: Path) -> list[int]:

@@ -135,7 +135,7 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False, resum
         "pair_contact_columns": PAIR_CONTACT_COLUMNS, "wall_contact_columns": WALL_CONTACT_COLUMNS,
         "contact_delta_column": CONTACT_DELTA_COLUMN,
         "dump_format_line": _dump_format(columns) if scene.output.dump_format == "text" else "",
-        **ck.deck_context(scene, d, resume, directory), "kept": ck.KEPT,
+        **ck.deck_context(scene, d, resume, directory), "kept": ck.KEPT, "checkpoint_every": ck.every_cycles(scene),
     }
 
 

@@ -16,6 +16,12 @@ CYLINDER_SIZES = 5
 CYLINDER_END_SPHERES = 3  # default spheres on the rim of each end face
 CYLINDER_SETTLE_EXTRA_S = 0.1  # after the fall from the insertion region, before the first settling
 
+# The overlap budget (numerics.max_overlap) and the Young's modulus derived from it, see
+# `largest_contact_force`: a closed form the driver computes itself, calibrated on measured runs.
+MAX_OVERLAP = 0.01  # default numerics.max_overlap, in mean diameters
+PASSIVE_PHI_DEG = 30.0  # bulk friction angle for the passive coefficient when bulk_friction_deg is not given
+FORCE_CHAIN_FACTOR = 10.0  # largest contact force over the mean one at the passive wall load
+
 # LIGGGHTS atom types; the wall objects carry their own type so each pair has its own friction
 TYPE_GRAIN, TYPE_BULLDOZER, TYPE_FLOOR, TYPE_PLATE, TYPE_LID = 1, 2, 3, 4, 5
 N_TYPES = 5
@@ -70,6 +76,10 @@ class Derived:
     inertial_number: float  # estimate at the wall's top speed, sheared over h0, at mid-depth pressure
     spheres_per_grain: int  # 1 for the sphere kinds; the spheres of one cylinder
     fill_steps: int  # cylinders: steps of the insertion stage (fall included); 0 for the lattice fill
+    youngs_modulus_pa: float  # as given, or the softest within the overlap budget
+    youngs_modulus_source: str  # "scene" or "overlap budget"
+    predicted_max_overlap_m: float  # Hertz at the largest contact force (`largest_contact_force`)
+    predicted_max_overlap_rel: float  # the same in mean diameters
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -131,7 +141,8 @@ def derive(scene) -> Derived:
     # a sphere of diameter d with the mass of a d x L cylinder has density rho * 3 L / (2 d)
     sphere_rho = gr.density_kg_m3 * 1.5 * L / D
     rho_small = gr.density_kg_m3 * 1.5 * L / d_min
-    G = mat.youngs_modulus_pa / (2 * (1 + mat.poisson_ratio))
+    E = mat.youngs_modulus_pa if mat.youngs_modulus_pa is not None else overlap_budget_modulus(scene)
+    G = E / (2 * (1 + mat.poisson_ratio))
     t_r = rayleigh_time(d_min / 2, rho_small, G, mat.poisson_ratio)
 
     samples_half = scene.output.force_samples_per_cycle // 2
@@ -204,6 +215,8 @@ def derive(scene) -> Derived:
         seeds=(s1, s2),
         particle_steps_estimate=float(n_est) * spheres * (cycle_steps + 2 * settle_steps + fill_steps),
         inertial_number=inertial_number(scene), spheres_per_grain=spheres, fill_steps=fill_steps,
+        youngs_modulus_pa=E, youngs_modulus_source="scene" if mat.youngs_modulus_pa is not None else "overlap budget",
+        predicted_max_overlap_m=predicted_overlap(scene, E), predicted_max_overlap_rel=predicted_overlap(scene, E) / D,
     )
 
 
@@ -216,3 +229,54 @@ def inertial_number(scene) -> float:
     if scene.lid is not None:
         pressure += scene.lid.mass_kg * GRAVITY_M_S2 / (g.length_m * (gr.length_m or gr.diameter_m))
     return top_speed / g.height_m * gr.diameter_m / math.sqrt(pressure / gr.density_kg_m3)
+
+
+def hertz_overlap(force_n: float, radius_m: float, youngs_modulus_pa: float, poisson: float) -> float:
+    """Overlap (m) of two equal spheres of radius `radius_m` pressed by `force_n` (Hertz):
+    F = 4/3 E* sqrt(R*) delta^(3/2), with R* = R / 2 and E* = E / (2 (1 - nu^2))."""
+    e_eff = youngs_modulus_pa / (2 * (1 - poisson**2))
+    return (3 * force_n / (4 * e_eff * math.sqrt(radius_m / 2))) ** (2 / 3)
+
+
+def largest_contact_force(scene) -> float:
+    """A closed-form estimate (N) of the largest grain-grain contact force while the wall pushes.
+
+    At the deepest point of the pile, H = h0 (+ the rise of a sloped surface), the vertical
+    stress is rho_bulk g H (plus a lid's weight over the pile); the pushing wall raises the
+    horizontal one to the passive value K_p rho_bulk g H, with Rankine's K_p = (1 + sin phi) /
+    (1 - sin phi) for phi = bulk_friction_deg (30 degrees when it is not given: contact friction
+    0.5 behaves like some 24). A grain of the largest diameter carries that stress over its
+    section D_max L, and force chains concentrate it: the largest contact force is
+    FORCE_CHAIN_FACTOR times that mean. The factor is calibrated on measured runs (the largest
+    grain-grain overlap of the cyclic stage of piles 0.04-0.1 m deep: tests/test_longruns.py);
+    it is not a strict bound, and the run records the measured overlap next to the prediction.
+    """
+    g, gr, mat = scene.geometry, scene.grains, scene.material
+    L = gr.length_m if gr.length_m is not None else gr.diameter_m
+    depth = g.height_m + max(0.0, g.length_m * math.tan(math.radians(g.initial_slope_deg)))
+    sigma_v = RANDOM_AREA_FRACTION * gr.density_kg_m3 * GRAVITY_M_S2 * depth
+    if scene.lid is not None:
+        sigma_v += scene.lid.mass_kg * GRAVITY_M_S2 / (g.length_m * L)
+    s = math.sin(math.radians(mat.bulk_friction_deg or PASSIVE_PHI_DEG))
+    k_passive = (1 + s) / (1 - s)
+    d_max = gr.diameter_m * (1 + gr.polydispersity)
+    return FORCE_CHAIN_FACTOR * k_passive * sigma_v * d_max * L
+
+
+def predicted_overlap(scene, youngs_modulus_pa: float) -> float:
+    """The largest grain-grain overlap (m) predicted for this Young's modulus (Hertz between two
+    of the smallest grains at `largest_contact_force`)."""
+    d_min = scene.grains.diameter_m * (1 - scene.grains.polydispersity)
+    return hertz_overlap(largest_contact_force(scene), d_min / 2, youngs_modulus_pa, scene.material.poisson_ratio)
+
+
+def overlap_budget_modulus(scene) -> float:
+    """The softest Young's modulus (Pa, rounded up to two significant digits) whose predicted
+    largest overlap stays within numerics.max_overlap mean diameters."""
+    budget = (scene.numerics.max_overlap or MAX_OVERLAP) * scene.grains.diameter_m
+    d_min = scene.grains.diameter_m * (1 - scene.grains.polydispersity)
+    nu = scene.material.poisson_ratio
+    e_eff = 3 * largest_contact_force(scene) / (4 * math.sqrt(d_min / 4) * budget**1.5)
+    e = 2 * (1 - nu**2) * e_eff
+    digits = 10 ** (math.floor(math.log10(e)) - 1)
+    return min(max(math.ceil(e / digits) * digits, 1e4), 1e12)

@@ -200,12 +200,16 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packin
             raise LiggghtsFailed(f"{strobe.name} holds {frames} frames, {d.n_frames} expected", log)
     overlap = max(watcher.max_overlap_m.values(), default=float("nan"))
     rel = overlap / scene.grains.diameter_m
+    limit = scene.numerics.max_overlap or OVERLAP_WARN
     warnings = list(watcher.warnings)
-    if rel > OVERLAP_WARN:
-        warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * OVERLAP_WARN:.0f}%: "
+    if rel > limit:
+        warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * limit:.2g}%: "
                         "the grains are too soft for this load (raise youngs_modulus_pa)")
+    cyclic = watcher.max_overlap_m.get("cycles", float("nan")) / scene.grains.diameter_m
     return {"grains": final, "frames": d.n_frames, "max_overlap_m": overlap, "max_overlap_rel": round(rel, 6),
-            "max_overlap_limit_rel": OVERLAP_WARN,
+            "max_overlap_limit_rel": limit,
+            "overlap_cycles": {"predicted_rel": round(d.predicted_max_overlap_rel, 6), "measured_rel": round(cyclic, 6),
+                               "youngs_modulus_pa": d.youngs_modulus_pa, "youngs_modulus_source": d.youngs_modulus_source},
             "max_overlap_by_stage_m": watcher.max_overlap_m, "max_kinetic_energy_by_stage_j": watcher.max_kinetic_j,
             "warnings": warnings}
 

@@ -65,11 +65,13 @@ class Grains:
 
 @dataclass(frozen=True)
 class Material:
-    youngs_modulus_pa: float = spec(_rule(lambda v: 1e4 <= v <= 1e12, "must lie within [1e4, 1e12] Pa"))
     poisson_ratio: float = spec(_rule(lambda v: 0 <= v < 0.5, "must lie within [0, 0.5)"))
     restitution: float = spec(_rule(lambda v: 0 < v <= 1, "must lie within (0, 1]"))
     friction_deg: float = spec(angle, doc="grain-grain contact friction angle (atan of the coefficient); not the macroscopic phi")
     wall_friction_deg: float = spec(angle, doc="grain-bulldozer contact friction angle")
+    youngs_modulus_pa: float | None = spec(_rule(lambda v: 1e4 <= v <= 1e12, "must lie within [1e4, 1e12] Pa"), None,
+                                           doc="Young's modulus of the grains; default: the softest within the overlap "
+                                               "budget [numerics] max_overlap")
     plate_friction_deg: float | None = spec(angle, None, doc="grain-plate contact friction angle; default wall_friction_deg")
     floor_friction_deg: float | None = spec(angle, None, doc="grain-floor contact friction angle; default friction_deg")
     rolling_friction: float = spec(_rule(lambda v: 0 <= v < 1, "must lie within [0, 1)"), 0.0,
@@ -120,10 +122,15 @@ class Numerics:
                    doc="MPI processes (mpirun -np)")
     thermo_every: int | None = spec(_rule(lambda v: v >= 1, "must be >= 1"), None,
                                     doc="thermo output interval in steps; default about 1% of a stage")
-    checkpoint_every_cycles: int = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"), 5,
-                                        doc="cycles between LIGGGHTS restarts (written at the pulled-back extreme, the "
-                                            "last two kept, and at the end of the run): a run that stops resumes from "
-                                            "the last one, a finished run is extended from its end")
+    checkpoint_every_cycles: int | None = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"),
+                                               None, doc="cycles between LIGGGHTS restarts (written at the pulled-back "
+                                                         "extreme, the last two kept, and at the end of the run), default 5: "
+                                                         "a run that stops resumes from the last one, a finished run is "
+                                                         "extended from its end")
+    max_overlap: float | None = spec(_rule(lambda v: 1e-4 <= v <= 0.1, "must lie within [1e-4, 0.1] (of D)"), None,
+                                     doc="largest grain overlap allowed, in mean diameters, default 0.01: without "
+                                         "[material] youngs_modulus_pa, the softest Young's modulus whose predicted "
+                                         "largest overlap stays within it is used (derived.py says how it is predicted)")
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """Long runs: checkpoints of the cyclic stage, resuming a killed run, extending a finished one."""
 from __future__ import annotations
 
+import math
 import os
 import signal
 import struct
@@ -219,3 +220,52 @@ def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp
     longer = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 3}))
     fresh = run_scene(longer, run, progress=False, from_scratch=True)
     assert fresh["resumed_from_cycle"] is None and "stage=settle2" in (run / "screen.txt").read_text()
+
+
+# ---------------------------------------------------------------- the stiffness from the overlap budget
+
+def _without_modulus(tiny_dict, overrides=None):
+    data = apply_overrides(tiny_dict, overrides or {})
+    del data["material"]["youngs_modulus_pa"]
+    return scene_from_dict(data)
+
+
+def test_the_derived_modulus_is_the_softest_whose_predicted_overlap_meets_the_budget(tiny_dict):
+    from liggghts_driver.derived import predicted_overlap
+
+    for budget in (0.005, 0.01, 0.02):
+        scene = _without_modulus(tiny_dict, {"numerics.max_overlap": budget})
+        d = derive(scene)
+        assert d.youngs_modulus_source == "overlap budget"
+        assert d.predicted_max_overlap_rel <= budget
+        # rounded up to two significant digits: one step softer exceeds the budget
+        step = 10 ** (math.floor(math.log10(d.youngs_modulus_pa)) - 1)
+        assert predicted_overlap(scene, d.youngs_modulus_pa - step) / scene.grains.diameter_m > budget
+
+
+def test_a_deeper_pile_needs_a_stiffer_material_and_a_given_modulus_is_kept(tiny_dict):
+    shallow = derive(_without_modulus(tiny_dict))
+    deep = derive(_without_modulus(tiny_dict, {"geometry.height_m": 0.12, "geometry.length_m": 0.12}))
+    assert deep.youngs_modulus_pa > 2 * shallow.youngs_modulus_pa
+    given = derive(scene_from_dict(tiny_dict))
+    assert given.youngs_modulus_pa == tiny_dict["material"]["youngs_modulus_pa"]
+    assert given.youngs_modulus_source == "scene"
+
+
+PILES = {  # a stroke large enough for the passive state (see derived.largest_contact_force)
+    "shallow": {"bulldozer.amplitude_m": 0.01, "bulldozer.cycles": 3},
+    "deep": {"geometry.height_m": 0.12, "geometry.length_m": 0.12, "bulldozer.amplitude_m": 0.02,
+             "bulldozer.period_s": 0.75, "bulldozer.cycles": 2, "numerics.settle_s": 0.25},
+}
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("overrides", PILES.values(), ids=PILES.keys())
+def test_the_measured_overlap_of_the_derived_modulus_is_within_a_factor_2_of_the_prediction(tiny_dict, tmp_path,
+                                                                                            overrides):
+    scene = _without_modulus(tiny_dict, overrides)
+    m = run_scene(scene, tmp_path / "run", progress=False)
+    o = m["overlap_cycles"]
+    assert o["youngs_modulus_source"] == "overlap budget" and o["youngs_modulus_pa"] == derive(scene).youngs_modulus_pa
+    assert f"youngsModulus peratomtype {o['youngs_modulus_pa']:.10g}" in (tmp_path / "run" / "in.deck").read_text()
+    assert 0.5 <= o["measured_rel"] / o["predicted_rel"] <= 2

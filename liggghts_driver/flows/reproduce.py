@@ -91,7 +91,7 @@ def _label(r) -> str:
 def _model(scene) -> dict:
     """The model and numerics of a scene as text, and its estimated particle-steps."""
     d = derive(scene)
-    return {"model": f"{scene.model.kind}, E = {scene.material.youngs_modulus_pa:.2g} Pa, "
+    return {"model": f"{scene.model.kind}, E = {derive(scene).youngs_modulus_pa:.2g} Pa, "
                      f"dt = {d.rayleigh_fraction:.2f} t_Rayleigh, T = {scene.bulldozer.period_s:g} s",
             "particle_steps_estimate": d.particle_steps_estimate}
 
