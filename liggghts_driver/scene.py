@@ -90,6 +90,16 @@ class Bulldozer:
     cycles: int = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"))
     waveform: str = spec(_rule(lambda v: v in WAVEFORMS, f"must be one of {', '.join(WAVEFORMS)}"),
                          "cosine", doc="wall motion x(t): cosine = x0 (1 - cos wt)/2; triangle = constant speed")
+    until_steady: bool | None = spec(None, None,
+                                     doc="stop before `cycles` (then an upper bound) once the free-surface slope and "
+                                         "the peak push force are both steady over the last `steady_window_cycles` "
+                                         "(checked every `steady_check_cycles`); default false")
+    steady_window_cycles: int | None = spec(_rule(lambda v: 3 <= v <= 10000, "must be an integer within [3, 10000]"),
+                                            None, doc="until_steady: the cycles over which both series must be steady; "
+                                                      "default 6")
+    steady_check_cycles: int | None = spec(_rule(lambda v: 1 <= v <= 10000, "must be an integer within [1, 10000]"),
+                                           None, doc="until_steady: cycles between two checks; default "
+                                                     "[numerics] checkpoint_every_cycles")
 
 
 @dataclass(frozen=True)
@@ -298,6 +308,7 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
                          "spheres are not contacts between grains"))
     if m.kind == "cylinders":
         problems += _cylinder_problems(scene)
+    problems += _steady_problems(b)
     if problems:
         raise SceneError(problems, source)
     d = derive(scene)
@@ -328,6 +339,23 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
                              "the lid needs a pile longer than the stroke by at least 6 grain diameters"))
     if problems:
         raise SceneError(problems, source)
+
+
+STEADY_WINDOW_CYCLES = 6  # default bulldozer.steady_window_cycles
+
+
+def _steady_problems(b: Bulldozer) -> list[tuple[str, object, str]]:
+    problems = []
+    if not b.until_steady:
+        for key in ("steady_window_cycles", "steady_check_cycles"):
+            if getattr(b, key) is not None:
+                problems.append((f"[bulldozer] {key}", getattr(b, key), "applies with until_steady = true only"))
+        return problems
+    window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
+    if b.cycles <= window:
+        problems.append(("[bulldozer] cycles", b.cycles, f"must exceed steady_window_cycles ({window}) with "
+                         "until_steady: the series must reach the window before it can be steady over it"))
+    return problems
 
 
 CYLINDER_MAX_GAP = 1.2  # in lengths L: a wider gap lets the cylinders tilt out of the layer
@@ -410,7 +438,9 @@ def scene_reference() -> str:
             "  it is then shortened so that a half period is a whole number of steps (the extremes fall on steps);",
             "- the peak wall acceleration x0/2 (2 pi / T)^2 below g;",
             "- a lid needs a pile longer than the stroke by at least 6 grain diameters, and a flat initial surface;",
-            "- `output.contacts` not with cylinders.", ""]
+            "- `output.contacts` not with cylinders;",
+            "- `steady_window_cycles` and `steady_check_cycles` only with `until_steady = true`, and then",
+            "  `cycles` (the upper bound) above the window.", ""]
     return "\n".join(out)
 
 

@@ -269,3 +269,61 @@ def test_the_measured_overlap_of_the_derived_modulus_is_within_a_factor_2_of_the
     assert o["youngs_modulus_source"] == "overlap budget" and o["youngs_modulus_pa"] == derive(scene).youngs_modulus_pa
     assert f"youngsModulus peratomtype {o['youngs_modulus_pa']:.10g}" in (tmp_path / "run" / "in.deck").read_text()
     assert 0.5 <= o["measured_rel"] / o["predicted_rel"] <= 2
+
+
+# ---------------------------------------------------------------- until steady
+
+def test_one_run_is_steady_when_settled_and_noisy_and_not_while_it_rises():
+    import pandas as pd
+
+    from analysis.physics.transient import run_steady
+
+    cycles = np.arange(0, 20)
+    verdicts = {"settled": [], "rising": []}
+    for seed in range(40):
+        noise = np.random.default_rng(seed).normal(0, 0.5, len(cycles))
+        verdicts["settled"].append(run_steady(pd.Series(10 - 8 * np.exp(-cycles / 1.5) + noise, index=cycles), 8,
+                                              band_sd=2)["steady"])
+        verdicts["rising"].append(run_steady(pd.Series(0.5 * cycles + noise, index=cycles), 8, band_sd=2)["steady"])
+    assert np.mean(verdicts["settled"]) >= 0.75
+    assert not any(verdicts["rising"])
+    flat = pd.Series(10 + np.random.default_rng(1).normal(0, 0.5, len(cycles)), index=cycles)
+    assert run_steady(flat, 8, band_sd=2)["window"] == (12, 19)
+    # a creep below the tolerance counts as steady; without the tolerance a noiseless creep does not
+    creep = pd.Series(0.01 * cycles + 1e-4 * np.sin(cycles), index=cycles)
+    assert run_steady(creep, 8, tolerance=1.0)["steady"]
+    assert not run_steady(creep, 8)["steady"]
+
+
+def test_until_steady_keys_are_checked(tiny_dict):
+    from liggghts_driver.errors import SceneError
+
+    with pytest.raises(SceneError, match="applies with until_steady = true only"):
+        scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.steady_window_cycles": 5}))
+    with pytest.raises(SceneError, match="must exceed steady_window_cycles"):
+        scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.until_steady": True, "bulldozer.cycles": 6}))
+
+
+STEADY_CASES = {  # both with the tiny pile's seed: the wall barely moves the grains, or it reshapes the pile
+    "a 0.5 mm stroke, steady from the start": ({"bulldozer.amplitude_m": 0.0005}, True),
+    "a 3 mm stroke, the slope and the force still rising": ({"bulldozer.amplitude_m": 0.003}, False),
+}
+
+
+@pytest.mark.liggghts
+@pytest.mark.parametrize("overrides, steady", STEADY_CASES.values(), ids=STEADY_CASES.keys())
+def test_until_steady_stops_a_steady_run_and_not_one_still_changing(tiny_dict, tmp_path, overrides, steady):
+    from liggghts_driver.flows.steady import run_until_steady
+
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 8, "bulldozer.until_steady": True,
+                                                        "bulldozer.steady_check_cycles": 4, **overrides}))
+    m = run_until_steady(scene, tmp_path / "run", progress=False, after=None)
+    u = m["until_steady"]
+    assert [c["cycles"] for c in u["checks"]] == ([7] if steady else [7, 8])  # first check: a window of 6 and one more
+    ran = m["scene"]["bulldozer"]["cycles"]
+    assert len(list(iter_frames(tmp_path / "run" / "strobe.dump"))) == 2 * ran + 1
+    if steady:
+        assert u["stopped"] == "steady" and ran == 7 < scene.bulldozer.cycles and u["window"] == [2, 7]
+    else:
+        assert u["stopped"] == "upper bound" and ran == 8 and not any(c["steady"] for c in u["checks"])
+        assert m["extended_from_cycle"] == 7

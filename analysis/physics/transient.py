@@ -311,3 +311,38 @@ def _bootstrap(values, cycles, start, band, smooth, n_boot, seed) -> np.ndarray:
         drifting = abs(drift) > band and abs(drift) > 2 * drift_err
         out[b] = cycles[first] if first is not None and first <= start and not drifting else np.nan
     return out
+
+
+def run_steady(series: pd.Series, window: int, *, band_sd: float = 1.0, tolerance: float = 0.0,
+               smooth: int = 3) -> dict:
+    """Whether one run's per-cycle series is steady over its last `window` cycles.
+
+    The criterion of `steady_state` for a single run, with the run's own scatter standing in for
+    the run-to-run SD: `sd` is the SD of the series about its least-squares line over the window
+    (ddof 2), the band +/- max(`band_sd` * sd, `tolerance`) around the window's mean `value` (a
+    tolerance in the series' unit keeps a nearly noiseless series from counting a negligible
+    creep as motion). Steady when the
+    series (a centred running mean over `smooth` cycles) stays within the band from the start of
+    the window or earlier (`n_steady`, the first cycle from which it does) and the trend over the
+    window times its length (`drift`) is not both larger than the band and larger than twice
+    its standard error. Returns those values, `window` (first, last cycle) and `steady`; raises
+    ValueError for a window of fewer than 3 cycles or a series shorter than it.
+    """
+    y = np.asarray(series, dtype=float)
+    cycles = np.asarray(series.index, dtype=float)
+    if window < 3 or len(y) < window or not np.isfinite(y).all():
+        raise ValueError(f"run_steady needs a window of at least 3 cycles within a finite series "
+                         f"(window {window}, {len(y)} cycles)")
+    start = len(y) - window
+    tail, x = y[start:], cycles[start:]
+    value = float(tail.mean())
+    drift, drift_err = _drift(x, tail)
+    fit = np.polyfit(x, tail, 1)
+    sd = float(np.sqrt(((tail - np.polyval(fit, x)) ** 2).sum() / max(window - 2, 1)))
+    band = max(band_sd * sd, tolerance)
+    drifting = abs(drift) > band and abs(drift) > 2 * drift_err
+    first = _first_inside(_smoothed(y, smooth), value, band)
+    steady = first is not None and first <= start and not drifting
+    return {"steady": bool(steady), "value": value, "sd": sd, "band": band, "drift": drift,
+            "drift_err": drift_err, "n_steady": float(cycles[first]) if first is not None else math.nan,
+            "window": (int(cycles[start]), int(cycles[-1]))}

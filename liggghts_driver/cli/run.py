@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..flows.postprocess import after_run
+from ..flows.steady import run_until_steady
 from ..runner import run_scene
 from ..scene import load_scene
 
@@ -26,9 +27,15 @@ def main(args) -> int:
     overrides = {k: v for k, v in (("numerics.np", args.np), ("bulldozer.cycles", args.cycles)) if v is not None}
     scene = load_scene(args.scene, overrides or None)
     out = args.out or DEFAULT_RUNS / scene.name
-    manifest = run_scene(scene, out, force=args.force, after=None if args.no_post else after_run,
-                         from_scratch=args.from_scratch)
+    after = None if args.no_post else after_run
+    if scene.bulldozer.until_steady:
+        manifest = run_until_steady(scene, out, force=args.force, from_scratch=args.from_scratch, after=after)
+    else:
+        manifest = run_scene(scene, out, force=args.force, after=after, from_scratch=args.from_scratch)
     print(f"run folder: {out}")
+    if (steady := manifest.get("until_steady")) is not None:
+        print(f"until steady: stopped at cycle {manifest['scene']['bulldozer']['cycles']} of {steady['max_cycles']} "
+              f"({steady['stopped']}; window {steady['window']})")
     for key, what in (("resumed_from_cycle", "resumed from the checkpoint of cycle"),
                       ("extended_from_cycle", "extended from cycle")):
         if manifest.get(key) is not None:
