@@ -327,3 +327,27 @@ def test_until_steady_stops_a_steady_run_and_not_one_still_changing(tiny_dict, t
     else:
         assert u["stopped"] == "upper bound" and ran == 8 and not any(c["steady"] for c in u["checks"])
         assert m["extended_from_cycle"] == 7
+
+
+# ---------------------------------------------------------------- a running run's progress
+
+@pytest.mark.liggghts
+def test_a_running_runs_cycles_done_and_eta_come_from_its_screen_output(finished, tmp_path):
+    from datetime import datetime, timezone
+
+    from liggghts_driver.study.running import run_progress
+
+    scene, first = finished
+    m = read_manifest(first)
+    spc = 2 * m["derived"]["steps_per_half_cycle"]
+    lines = (first / "screen.txt").read_text().splitlines()
+    cycles_at = lines.index(next(line for line in lines if "EMBANKMENT stage=cycles" in line))
+    thermo = [i for i, line in enumerate(lines) if i > cycles_at and line.split()[:1] == [str(spc * 3 // 2)]]
+    (tmp_path / "screen.txt").write_text("\n".join(lines[: thermo[0] + 1]) + "\n")  # killed at 1.5 cycles
+    now = datetime.now(timezone.utc).timestamp()
+    running = {**m, "status": "running", "started": datetime.fromtimestamp(now - 100, timezone.utc).isoformat()}
+    p = run_progress(tmp_path, running, now=now)
+    assert p["cycles_done"] == 1.5
+    settle = 2 * m["derived"]["settle_steps"]
+    done = settle + spc * 3 // 2
+    assert p["eta_s"] == pytest.approx(100 * (m["derived"]["cycle_steps"] - spc * 3 // 2) / done, rel=0.02)

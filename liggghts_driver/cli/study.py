@@ -11,7 +11,7 @@ from ..runner import Profile
 from ..study import (CLUSTER_KINDS, CLUSTER_RULES, DEFAULT_ROOT, StudyError, load_study, run_study,
                      summary_table)
 
-SHOWN = ("status", "wall_s", "particle_steps_per_s", "packing_reused")
+SHOWN = ("status", "cycles_done", "eta_s", "wall_s", "particle_steps_per_s", "packing_reused")
 
 
 def configure(p) -> None:

@@ -7,17 +7,19 @@ import json
 from pathlib import Path
 
 from ..runfolder import atomic_path, read_manifest
+from .running import run_progress
 from .spec import DEFAULT_ROOT, Study, flatten
 
 # manifest entries copied into the summary, after the run id and the override columns
 MANIFEST_COLUMNS = ("status", "reason", "post_error", "wall_s", "particle_steps_per_s", "grains", "started", "ended")
-NUMERIC_COLUMNS = ("wall_s", "particle_steps_per_s", "grains")
+NUMERIC_COLUMNS = ("wall_s", "particle_steps_per_s", "grains", "cycles_done", "eta_s")
 
 
 def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
     """One row per run, from the run folders' manifests: `run_id`, each override as a column
     (dotted key), status, reason, post-processing error, wall time, particle-steps/s, grains,
-    start and end, `packing_reused`, `packing_key`, the overrides as JSON, and the run's
+    start and end, `cycles_done` and `eta_s` (s; of running runs, from their screen output:
+    `running.run_progress`), `packing_reused`, `packing_key`, the overrides as JSON, and the run's
     `metrics` as `metrics.<name>` columns. A run not started yet is `pending`."""
     import pandas as pd
 
@@ -28,6 +30,9 @@ def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
         m = read_manifest(study_dir / run.id) or {"status": "pending"}
         row = {"run_id": run.id, **{k: _cell(run.overrides.get(k)) for k in keys}}
         row.update({k: m.get(k) for k in MANIFEST_COLUMNS})
+        cycles = ((m.get("scene") or {}).get("bulldozer") or {}).get("cycles")
+        row.update(run_progress(study_dir / run.id, m) if m.get("status") == "running" else
+                   {"cycles_done": cycles if m.get("status") == "done" else None, "eta_s": None})
         row.update(packing_reused=bool(m.get("packing_source")), packing_key=run.packing_key,
                    overrides=json.dumps(run.overrides))
         row.update({f"metrics.{k}": _cell(v) for k, v in flatten(m.get("metrics") or {}).items()})
