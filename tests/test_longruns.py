@@ -351,3 +351,39 @@ def test_a_running_runs_cycles_done_and_eta_come_from_its_screen_output(finished
     settle = 2 * m["derived"]["settle_steps"]
     done = settle + spc * 3 // 2
     assert p["eta_s"] == pytest.approx(100 * (m["derived"]["cycle_steps"] - spc * 3 // 2) / done, rel=0.02)
+
+
+# ---------------------------------------------------------------- a study whose worker is lost
+
+@pytest.mark.liggghts
+def test_a_study_run_whose_worker_is_lost_resumes_from_its_checkpoint(tiny_dict, tmp_path):
+    from liggghts_driver.study import load_study, run_study
+    from tests.test_study import write_scene, write_study
+
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    study = load_study(write_study(tmp_path / "s.toml", cluster={"workers": 1},
+                                   grid={"bulldozer.cycles": [6], "numerics.checkpoint_every_cycles": [2]}))
+    scene = study.runs[0].scene
+    run = study.directory(tmp_path / "runs") / study.runs[0].id
+    d = derive(scene)
+    seen = {}
+
+    def kill_the_worker_after_a_checkpoint():
+        for _ in range(3000):
+            m = read_manifest(run) if (run / "manifest.json").exists() else None
+            if m and (run / checkpoint_file(2 * 2 * d.steps_per_half_cycle)).exists():
+                seen["cycle"] = max(ck.kept(run)) // (2 * d.steps_per_half_cycle)
+                os.kill(m["driver_pid"], signal.SIGKILL)
+                return
+            time.sleep(0.02)
+
+    killer = threading.Thread(target=kill_the_worker_after_a_checkpoint)
+    killer.start()
+    result = run_study(study, tmp_path / "runs", progress=False)
+    killer.join()
+    assert seen, "the run reached no checkpoint"
+    m = read_manifest(run)
+    assert list(result.table["status"]) == ["done"]
+    assert m["previous_attempts"][-1]["status"] == "running"  # its worker died with it
+    assert m["resumed_from_cycle"] is not None and m["resumed_from_cycle"] >= 2
+    assert [f.step for f in iter_frames(run / "strobe.dump")] == list(range(0, d.cycle_steps + 1, d.steps_per_half_cycle))

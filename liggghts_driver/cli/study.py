@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import shutil
 import sys
 from pathlib import Path
 
+from ..errors import UsageError
 from ..flows.postprocess import after_run
 from ..runner import Profile
 from ..study import (CLUSTER_KINDS, CLUSTER_RULES, DEFAULT_ROOT, StudyError, load_study, run_study,
@@ -22,6 +24,8 @@ def configure(p) -> None:
     add_cluster_arguments(run)
     run.add_argument("--no-packing-cache", action="store_true", help="fill and settle the pile in every run")
     run.add_argument("--no-post", action="store_true", help="skip ingest and analysis after each run")
+    run.add_argument("--dashboard", nargs="?", const=":8787", metavar="ADDR",
+                     help="serve the Dask dashboard (default address :8787; needs bokeh: pip install bokeh)")
     status = sub.add_parser("status", help="print the summary table of a study",
                             description="Print one row per run of a study: overrides, status, wall time, metrics.")
     status.add_argument("study", help="study file (TOML)")
@@ -61,8 +65,12 @@ def main(args) -> int:
     study = with_cluster_options(study, args)
     for dup in study.duplicates:
         print(f"embankment study: same scene as an earlier run, left out: {dup}", file=sys.stderr)
+    if args.dashboard and importlib.util.find_spec("bokeh") is None:
+        raise UsageError(f"--dashboard {args.dashboard}: the Dask dashboard needs bokeh (pip install bokeh)")
+    if args.dashboard and args.scheduler:
+        raise UsageError(f"--dashboard with --scheduler {args.scheduler}: that scheduler serves its own dashboard")
     result = run_study(study, args.runs, scheduler=args.scheduler, reuse_packing=not args.no_packing_cache,
-                       after=None if args.no_post else after_run)
+                       after=None if args.no_post else after_run, dashboard=args.dashboard)
     table = result.table
     counts = table["status"].value_counts().to_dict()
     print(f"study folder: {study.directory(args.runs)}")

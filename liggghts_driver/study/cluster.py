@@ -19,9 +19,10 @@ def machine_cores() -> int:
 
 @contextlib.contextmanager
 def open_client(spec: ClusterSpec, cores: int, n_runs: int, scheduler: str | None = None,
-                log_directory: Path | None = None):
+                log_directory: Path | None = None, dashboard: str | None = None):
     """A Dask client: joined to `scheduler`, or on a cluster made from `spec` and closed afterwards.
-    Yields (client, cluster or None, number of workers asked for)."""
+    `dashboard`: the address of the Dask dashboard of a cluster made here (e.g. ":8787"; needs
+    bokeh), None for none. Yields (client, cluster or None, number of workers asked for)."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -35,10 +36,10 @@ def open_client(spec: ClusterSpec, cores: int, n_runs: int, scheduler: str | Non
         if spec.kind == "local":
             n = min(spec.workers or max(1, machine_cores() // cores), n_runs)
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   memory_limit=spec.memory or "auto", dashboard_address=None)
+                                   memory_limit=spec.memory or "auto", dashboard_address=dashboard)
         else:
             n = min(spec.workers or BATCH_WORKERS, n_runs)
-            cluster = _batch_cluster(spec, cores, log_directory)
+            cluster = _batch_cluster(spec, cores, log_directory, dashboard)
             cluster.scale(jobs=n)
     try:
         with Client(cluster) as client:
@@ -49,7 +50,7 @@ def open_client(spec: ClusterSpec, cores: int, n_runs: int, scheduler: str | Non
         cluster.close()
 
 
-def _batch_cluster(spec: ClusterSpec, cores: int, log_directory: Path | None):
+def _batch_cluster(spec: ClusterSpec, cores: int, log_directory: Path | None, dashboard: str | None = None):
     """SLURM or PBS jobs of one worker process with one thread each, asking for `cores` CPUs."""
     import dask_jobqueue
 
@@ -59,7 +60,8 @@ def _batch_cluster(spec: ClusterSpec, cores: int, log_directory: Path | None):
     kw = dict(cores=1, processes=1, memory=memory, walltime=spec.walltime, account=spec.account,
               queue=spec.queue, interface=spec.interface, python=sys.executable, job_name="embankment",
               worker_extra_args=["--lifetime", f"{lifetime}s"],
-              log_directory=str(log_directory) if log_directory else None)
+              log_directory=str(log_directory) if log_directory else None,
+              **({"scheduler_options": {"dashboard_address": dashboard}} if dashboard else {}))
     if spec.kind == "slurm":
         if cores == 1:
             return dask_jobqueue.SLURMCluster(**kw)

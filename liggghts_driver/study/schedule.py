@@ -134,12 +134,14 @@ class _Progress:
 
 
 def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str | None = None,
-              reuse_packing: bool = True, after=None, progress: bool | None = None) -> StudyResult:
+              reuse_packing: bool = True, after=None, progress: bool | None = None,
+              dashboard: str | None = None) -> StudyResult:
     """Run every run of the study not yet done, on the cluster of `study.cluster` (or `scheduler`).
 
     Finished runs are skipped; a failed run is recorded in its folder and the others go on; Ctrl-C
     or SIGTERM stops every LIGGGHTS of the study and raises StudyInterrupted once the summary is
     written. `after` is the post-processing of each run (`run_scene`'s `after`; None for none).
+    `dashboard`: serve the Dask dashboard of the cluster at that address (needs bokeh).
     """
     study_dir = study.directory(root).resolve()
     study_dir.mkdir(parents=True, exist_ok=True)
@@ -153,7 +155,9 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
     previous_term = _raise_on_sigterm()
     try:
         with open_client(study.cluster, study.cluster.cores or study.cores_per_run, len(todo), scheduler,
-                         study_dir / "jobs") as (client, cluster, n_workers):
+                         study_dir / "jobs", dashboard) as (client, cluster, n_workers):
+            if dashboard:
+                bar.bar.write(f"Dask dashboard: {client.dashboard_link}")
             _drive(client, cluster, n_workers, study, study_dir, schedule, bar, after)
     except KeyboardInterrupt:
         bar.close()
