@@ -26,8 +26,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InvalidInput
-from .runfolder import (CHECKPOINT_GLOB, CHECKPOINT_TMP, CONTACTS_FILE, FORCE_FILE, WALL_CONTACTS_FILE,
-                        atomic_path, checkpoint_file, resume_head, strobe_file)
+from .runfolder import (
+    CHECKPOINT_GLOB,
+    CHECKPOINT_TMP,
+    CONTACTS_FILE,
+    FORCE_FILE,
+    WALL_CONTACTS_FILE,
+    atomic_path,
+    checkpoint_file,
+    resume_head,
+    strobe_file,
+)
 
 KEPT = 2  # checkpoints kept in a run folder
 EVERY_CYCLES = 5  # default numerics.checkpoint_every_cycles (its cost: docs/benchmarks.md)
@@ -93,6 +102,7 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
     """
     if old is None or from_scratch:
         return Plan()
+    join_heads(directory, scene)  # a binary dump left in two parts by a driver that was killed
     recorded = old.get("scene") or {}
     same_rest = _comparable(recorded) == _comparable(scene.to_dict())
     old_cycles = (recorded.get("bulldozer") or {}).get("cycles")
@@ -216,7 +226,7 @@ def prepare(directory: Path, scene, plan: Plan) -> None:
     join_heads(directory, scene)
     for name, kind in _series_files(scene):
         _truncate_dump(directory / name, kind, plan.step)
-        if kind == "binary":
+        if kind == "binary" and (directory / name).exists():
             os.replace(directory / name, directory / resume_head(name))
     _truncate_force(directory / FORCE_FILE, plan.step)
     (directory / CHECKPOINT_TMP).unlink(missing_ok=True)
@@ -234,13 +244,12 @@ def join_heads(directory: Path, scene) -> None:
         if kind != "binary" or not head.exists():
             continue
         tail = Path(directory) / name
-        with atomic_path(tail) as tmp:
-            with open(tmp, "wb") as out:
-                for part in (head, tail):
-                    if part.exists():
-                        with open(part, "rb") as f:
-                            while chunk := f.read(1 << 24):
-                                out.write(chunk)
+        with atomic_path(tail) as tmp, open(tmp, "wb") as out:
+            for part in (head, tail):
+                if part.exists():
+                    with open(part, "rb") as f:
+                        while chunk := f.read(1 << 24):
+                            out.write(chunk)
         head.unlink()
 
 

@@ -1,6 +1,7 @@
 """Long runs: checkpoints of the cyclic stage, resuming a killed run, extending a finished one."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -171,7 +172,7 @@ def test_a_finished_run_is_extended_to_more_cycles_and_post_processed_again(fini
     run = tmp_path / "run"
     shutil.copytree(first, run)
     before = list(iter_frames(run / "strobe.dump"))
-    longer = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 4}))
+    longer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=4))
     d = derive(longer)
     m = run_scene(longer, run, progress=False, after=after_run)
     assert m["status"] == "done" and m["extended_from_cycle"] == 2 and m["scene"]["bulldozer"]["cycles"] == 4
@@ -196,11 +197,10 @@ def test_a_finished_run_is_extended_to_more_cycles_and_post_processed_again(fini
 @pytest.mark.liggghts
 def test_extending_refuses_fewer_cycles_or_another_scene(finished):
     scene, run = finished
-    fewer = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 1}))
+    fewer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=1))
     with pytest.raises(InvalidInput, match="cannot shorten"):
         run_scene(fewer, run, progress=False)
-    other = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 3,
-                                                                 "amplitude_m": 0.004}))
+    other = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=3, amplitude_m=0.004))
     from liggghts_driver.errors import EmbankmentError
 
     with pytest.raises(EmbankmentError, match="different scene"):
@@ -217,7 +217,7 @@ def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp
     m = read_manifest(run)
     m["status"] = "failed"
     write_manifest(run, m)
-    longer = scene.replace(bulldozer=scene.bulldozer.__class__(**{**scene.bulldozer.__dict__, "cycles": 3}))
+    longer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=3))
     fresh = run_scene(longer, run, progress=False, from_scratch=True)
     assert fresh["resumed_from_cycle"] is None and "stage=settle2" in (run / "screen.txt").read_text()
 
@@ -337,7 +337,7 @@ def test_a_running_runs_cycles_done_and_eta_come_from_its_screen_output(finished
 
     from liggghts_driver.study.running import run_progress
 
-    scene, first = finished
+    _, first = finished
     m = read_manifest(first)
     spc = 2 * m["derived"]["steps_per_half_cycle"]
     lines = (first / "screen.txt").read_text().splitlines()
