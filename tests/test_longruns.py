@@ -387,3 +387,22 @@ def test_a_study_run_whose_worker_is_lost_resumes_from_its_checkpoint(tiny_dict,
     assert m["previous_attempts"][-1]["status"] == "running"  # its worker died with it
     assert m["resumed_from_cycle"] is not None and m["resumed_from_cycle"] >= 2
     assert [f.step for f in iter_frames(run / "strobe.dump")] == list(range(0, d.cycle_steps + 1, d.steps_per_half_cycle))
+
+
+@pytest.mark.liggghts
+def test_a_study_runs_an_until_steady_scene_until_steady_and_then_skips_it(tiny_dict, tmp_path):
+    from liggghts_driver.flows.steady import run_as_asked
+    from liggghts_driver.study import load_study, run_study
+    from tests.test_study import write_scene, write_study
+
+    write_scene(tmp_path / "tiny.toml", apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.0005}))
+    study = load_study(write_study(tmp_path / "s.toml", cluster={"workers": 1},
+                                   grid={"bulldozer.cycles": [8], "bulldozer.until_steady": [True],
+                                         "bulldozer.steady_check_cycles": [4]}))
+    result = run_study(study, tmp_path / "runs", progress=False, runner=run_as_asked)
+    run = study.directory(tmp_path / "runs") / study.runs[0].id
+    m = read_manifest(run)
+    assert list(result.table["status"]) == ["done"] and m["until_steady"]["stopped"] == "steady"
+    assert m["scene"]["bulldozer"]["cycles"] == 7 and "metrics" not in m
+    again = run_study(study, tmp_path / "runs", progress=False, runner=run_as_asked)
+    assert again.ran == () and again.skipped == (study.runs[0].id,)

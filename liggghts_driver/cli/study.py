@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..errors import UsageError
 from ..flows.postprocess import after_run
+from ..flows.steady import run_as_asked
 from ..runner import Profile
 from ..study import (CLUSTER_KINDS, CLUSTER_RULES, DEFAULT_ROOT, StudyError, load_study, run_study,
                      summary_table)
@@ -70,7 +71,7 @@ def main(args) -> int:
     if args.dashboard and args.scheduler:
         raise UsageError(f"--dashboard with --scheduler {args.scheduler}: that scheduler serves its own dashboard")
     result = run_study(study, args.runs, scheduler=args.scheduler, reuse_packing=not args.no_packing_cache,
-                       after=None if args.no_post else after_run, dashboard=args.dashboard)
+                       after=None if args.no_post else after_run, dashboard=args.dashboard, runner=run_as_asked)
     table = result.table
     counts = table["status"].value_counts().to_dict()
     print(f"study folder: {study.directory(args.runs)}")

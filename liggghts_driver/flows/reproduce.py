@@ -21,6 +21,7 @@ from ..derived import derive
 from ..runfolder import hdf5_path, read_manifest
 from ..study import DEFAULT_ROOT, Study, load_study, run_study
 from .postprocess import after_run
+from .steady import run_as_asked
 
 SCALES = ("small", "paper")
 # A run restarted from another run's settled pile (the study's packing cache) starts without the
@@ -40,7 +41,8 @@ def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, sc
     """Run the study's missing runs (unless run=False), measure the finished ones and write the
     report (default docs/reproduction.md, figures in docs/figures/reproduction/); return its path."""
     if run:
-        run_study(study, root, scheduler=scheduler, reuse_packing=PACKING_CACHE, after=after_run, progress=progress)
+        run_study(study, root, scheduler=scheduler, reuse_packing=PACKING_CACHE, after=after_run, progress=progress,
+                  runner=run_as_asked)
     report = Path(report) if report is not None else Path("docs/reproduction.md")
     write_report(collect(study, root), report)
     return report

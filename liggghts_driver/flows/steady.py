@@ -65,10 +65,18 @@ def _legs(scene, done: int) -> list[int]:
     return [c for c in ends if c > done]
 
 
+def run_as_asked(scene, directory, **options) -> dict:
+    """`run_until_steady` for a scene that asks for it, `run_scene` otherwise (a study's runner)."""
+    if scene.bulldozer.until_steady:
+        return run_until_steady(scene, directory, **options)
+    return run_scene(scene, directory, **options)
+
+
 def run_until_steady(scene, directory: str | Path, *, force: bool = False, from_scratch: bool = False,
-                     progress: bool | None = None, after=after_run, check=measure) -> dict:
+                     progress: bool | None = None, after=after_run, check=measure, **run_options) -> dict:
     """Run `scene` in legs until both series are steady or `bulldozer.cycles` are done; return the
-    manifest. `check(directory, window)` says per series whether it is steady (`measure`)."""
+    manifest. `check(directory, window)` says per series whether it is steady (`measure`);
+    `run_options` (`packing`, `profile`, `np`) go to every `run_scene`."""
     directory = Path(directory)
     b = scene.bulldozer
     window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
@@ -77,7 +85,8 @@ def run_until_steady(scene, directory: str | Path, *, force: bool = False, from_
     if old and record and old.get("status") == "done" and record.get("stopped") and \
             record.get("max_cycles") == b.cycles:
         return old if after is None or "metrics" in old else run_scene(with_cycles(scene, old["scene"]["bulldozer"]["cycles"]),
-                                                                       directory, progress=progress, after=after)
+                                                                       directory, progress=progress, after=after,
+                                                                       **run_options)
     done = (old or {}).get("scene", {}).get("bulldozer", {}).get("cycles", 0) if old else 0
     if old and old.get("status") != "done":
         done = 0  # the unfinished leg is resumed: its own end is the next leg's
@@ -89,7 +98,7 @@ def run_until_steady(scene, directory: str | Path, *, force: bool = False, from_
     manifest = old
     for end in legs:
         manifest = run_scene(with_cycles(scene, end), directory, force=force and first,
-                             from_scratch=from_scratch and first, progress=progress)
+                             from_scratch=from_scratch and first, progress=progress, **run_options)
         first = False
         verdict = check(directory, window)
         steady = all(v["steady"] for v in verdict.values())
@@ -103,4 +112,4 @@ def run_until_steady(scene, directory: str | Path, *, force: bool = False, from_
         if stopped:
             break
     return run_scene(with_cycles(scene, manifest["scene"]["bulldozer"]["cycles"]), directory, progress=progress,
-                     after=after) if after is not None else manifest
+                     after=after, **run_options) if after is not None else manifest

@@ -35,10 +35,15 @@ class StudyResult:
 
 
 def _is_done(run: StudyRun, directory: Path, after) -> bool:
-    """As `run_scene` sees it: done for this scene, and post-processed when there is post-processing."""
+    """As `run_scene` sees it: done for this scene (or, until steady, stopped for it), and
+    post-processed when there is post-processing."""
     m = read_manifest(directory)
-    return (bool(m) and m.get("status") == "done" and m.get("scene_sha256") == scene_hash(run.scene)
-            and (after is None or "metrics" in m))
+    if not m or m.get("status") != "done" or (after is not None and "metrics" not in m):
+        return False
+    steady = m.get("until_steady") or {}
+    if run.scene.bulldozer.until_steady and steady.get("stopped") and steady.get("max_cycles") == run.scene.bulldozer.cycles:
+        return True
+    return m.get("scene_sha256") == scene_hash(run.scene)
 
 
 def _packing_sources(study: Study, study_dir: Path) -> dict[str, Path]:
@@ -135,13 +140,15 @@ class _Progress:
 
 def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str | None = None,
               reuse_packing: bool = True, after=None, progress: bool | None = None,
-              dashboard: str | None = None) -> StudyResult:
+              dashboard: str | None = None, runner=None) -> StudyResult:
     """Run every run of the study not yet done, on the cluster of `study.cluster` (or `scheduler`).
 
     Finished runs are skipped; a failed run is recorded in its folder and the others go on; Ctrl-C
     or SIGTERM stops every LIGGGHTS of the study and raises StudyInterrupted once the summary is
     written. `after` is the post-processing of each run (`run_scene`'s `after`; None for none).
-    `dashboard`: serve the Dask dashboard of the cluster at that address (needs bokeh).
+    `dashboard`: serve the Dask dashboard of the cluster at that address (needs bokeh). `runner`
+    runs one scene in its folder (default `run_scene`; `flows.steady.run_as_asked` honours
+    `until_steady`).
     """
     study_dir = study.directory(root).resolve()
     study_dir.mkdir(parents=True, exist_ok=True)
@@ -158,7 +165,7 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
                          study_dir / "jobs", dashboard) as (client, cluster, n_workers):
             if dashboard:
                 bar.bar.write(f"Dask dashboard: {client.dashboard_link}")
-            _drive(client, cluster, n_workers, study, study_dir, schedule, bar, after)
+            _drive(client, cluster, n_workers, study, study_dir, schedule, bar, after, runner)
     except KeyboardInterrupt:
         bar.close()
         write_summary(study, root)
@@ -172,7 +179,7 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
 
 
 def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: _Schedule,
-           progress: _Progress, after) -> None:
+           progress: _Progress, after, runner=None) -> None:
     """Submit what the schedule allows, collect what ends, until nothing is left; on Ctrl-C, stop."""
     from distributed import wait
 
@@ -184,7 +191,7 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
     def submit():
         for run, packing in schedule.pop_ready():
             fut = client.submit(execute_run, run.id, run.scene, str(study_dir / run.id),
-                                str(packing) if packing else None, token, after,
+                                str(packing) if packing else None, token, after, runner,
                                 key=f"embankment-{run.id}-{token[:8]}", pure=False,
                                 retries=study.cluster.retries, priority=0 if packing else 1)
             in_flight[fut] = run

@@ -40,16 +40,18 @@ class GuardedProfile(Profile):
         return [setpriv, "--pdeathsig", "KILL" if np == 1 else "TERM", *cmd] if setpriv else cmd
 
 
-def execute_run(run_id: str, scene: Scene, directory: str, packing: str | None, token: str, after=None) -> dict:
-    """The task: one run through `run_scene` in its folder. LIGGGHTS failures are results, not errors,
-    so that Dask retries only what is worth retrying (a lost worker, an unexpected exception)."""
+def execute_run(run_id: str, scene: Scene, directory: str, packing: str | None, token: str, after=None,
+                runner=None) -> dict:
+    """The task: one run through `runner` (default `run_scene`; `flows.steady.run_as_asked` for
+    until_steady) in its folder. LIGGGHTS failures are results, not errors, so that Dask retries
+    only what is worth retrying (a lost worker, an unexpected exception)."""
     directory = Path(directory)
     _event(token, {"run": run_id, "state": "started"})
     with _LOCK:
         _ACTIVE.setdefault(token, set()).add(str(directory))
     try:
-        manifest = run_scene(scene, directory, progress=False, after=after, packing=packing,
-                             profile=GuardedProfile(token=token))
+        manifest = (runner or run_scene)(scene, directory, progress=False, after=after, packing=packing,
+                                         profile=GuardedProfile(token=token))
         return {"run_id": run_id, "status": manifest["status"], "reason": None}
     except PostProcessError as e:  # LIGGGHTS is done; the manifest holds `post_error`
         return {"run_id": run_id, "status": "done", "reason": str(e)}
