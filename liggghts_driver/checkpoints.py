@@ -102,7 +102,6 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
     """
     if old is None or from_scratch:
         return Plan()
-    join_heads(directory, scene)  # a binary dump left in two parts by a driver that was killed
     recorded = old.get("scene") or {}
     same_rest = _comparable(recorded) == _comparable(scene.to_dict())
     old_cycles = (recorded.get("bulldozer") or {}).get("cycles")
@@ -140,7 +139,9 @@ def _series_files(scene) -> list[tuple[str, str]]:
 def _consistent(directory: Path, scene, d, step: int) -> bool:
     """The folder's series reach the checkpoint: every frame up to `step`, every force sample."""
     for name, kind in _series_files(scene):
-        steps = frame_steps(directory / name, kind)
+        # a binary dump may still be in two parts (its driver was killed): prepare() joins them
+        head = frame_steps(directory / resume_head(name), kind) if kind == "binary" else []
+        steps = head + frame_steps(directory / name, kind)
         if [s for s in steps if s <= step] != list(range(0, step + 1, d.steps_per_half_cycle)):
             return False
     rows = force_steps(directory / FORCE_FILE)

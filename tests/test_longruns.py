@@ -406,3 +406,14 @@ def test_a_study_runs_an_until_steady_scene_until_steady_and_then_skips_it(tiny_
     assert m["scene"]["bulldozer"]["cycles"] == 7 and "metrics" not in m
     again = run_study(study, tmp_path / "runs", progress=False, runner=run_as_asked)
     assert again.ran == () and again.skipped == (study.runs[0].id,)
+
+
+def test_a_binary_dump_left_in_two_parts_is_joined_in_order(tmp_path, tiny_dict):
+    from liggghts_driver.runfolder import resume_head
+
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"output.dump_format": "binary"}))
+    head, tail = tmp_path / resume_head("strobe.bin"), tmp_path / "strobe.bin"
+    head.write_bytes(b"".join(_binary_frame(s) for s in (0, 10)))
+    tail.write_bytes(b"".join(_binary_frame(s) for s in (20, 30)))
+    ck.join_heads(tmp_path, scene)
+    assert not head.exists() and ck.frame_steps(tail, "binary") == [0, 10, 20, 30]
