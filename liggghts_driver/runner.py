@@ -21,7 +21,7 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import deck, provenance
+from . import checkpoints, deck, provenance
 from .derived import Derived, derive
 from .errors import (EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunFolderBusy,
                      RunInterrupted, UsageError)
@@ -75,7 +75,8 @@ def packing_key(scene) -> str:
     return hashlib.sha256(json.dumps(part, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def write_input(scene, directory: Path, d: Derived | None = None, packing: Path | None = None) -> str:
+def write_input(scene, directory: Path, d: Derived | None = None, packing: Path | None = None,
+                resume: checkpoints.Plan | None = None) -> str:
     """Write the deck and its inputs into the run folder; return the deck's sha256.
 
     With `packing` (a settled pile written by an earlier run), the deck starts from a copy of it.
@@ -85,7 +86,7 @@ def write_input(scene, directory: Path, d: Derived | None = None, packing: Path 
     if packing is not None:
         with atomic_path(directory / PACKING_FILE) as tmp:
             shutil.copyfile(packing, tmp)
-    text = deck.render_deck(scene, d, packing=packing is not None)
+    text = deck.render_deck(scene, d, packing=packing is not None, resume=resume, directory=directory)
     write_text_atomic(directory / DECK_FILE, text)
     write_text_atomic(directory / WALL_STL, deck.wall_stl(scene, d))
     write_text_atomic(directory / FILL_FILE, deck.fill_data(scene, d))
@@ -217,12 +218,16 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packin
             raise LiggghtsFailed(f"{strobe.name} holds {frames} frames, {d.n_frames} expected", log)
     overlap = max(watcher.max_overlap_m.values(), default=float("nan"))
     rel = overlap / scene.grains.diameter_m
+    limit = scene.numerics.max_overlap or OVERLAP_WARN
     warnings = list(watcher.warnings)
-    if rel > OVERLAP_WARN:
-        warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * OVERLAP_WARN:.0f}%: "
+    if rel > limit:
+        warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * limit:.2g}%: "
                         "the grains are too soft for this load (raise youngs_modulus_pa)")
+    cyclic = watcher.max_overlap_m.get("cycles", float("nan")) / scene.grains.diameter_m
     return {"grains": final, "frames": d.n_frames, "max_overlap_m": overlap, "max_overlap_rel": round(rel, 6),
-            "max_overlap_limit_rel": OVERLAP_WARN,
+            "max_overlap_limit_rel": limit,
+            "overlap_cycles": {"predicted_rel": round(d.predicted_max_overlap_rel, 6), "measured_rel": round(cyclic, 6),
+                               "youngs_modulus_pa": d.youngs_modulus_pa, "youngs_modulus_source": d.youngs_modulus_source},
             "max_overlap_by_stage_m": watcher.max_overlap_m, "max_kinetic_energy_by_stage_j": watcher.max_kinetic_j,
             "warnings": warnings}
 
@@ -240,7 +245,8 @@ def liggghts_version(directory: Path) -> str | None:
 def _previous_attempts(manifest: dict | None) -> list[dict]:
     if not manifest:
         return []
-    keep = {k: manifest.get(k) for k in ("status", "reason", "started", "ended", "wall_s")}
+    keep = {k: manifest.get(k) for k in ("status", "reason", "started", "ended", "wall_s", "resumed_from_cycle",
+                                         "extended_from_cycle")}
     if keep["status"] == "running":  # read under the lock: its driver is gone
         keep.update(status="interrupted", reason=f"its driver (pid {manifest.get('driver_pid')} on "
                     f"{manifest.get('host')}) ended without recording how the run ended")
@@ -338,21 +344,23 @@ def _record_provenance(directory: Path, manifest: dict) -> dict:
 @_holding_folder_lock
 def run_scene(scene, directory: str | Path, *, np: int | None = None, force: bool = False,
               profile: Profile | None = None, progress: bool | None = None, after=None,
-              packing: str | Path | None = None) -> dict:
+              packing: str | Path | None = None, from_scratch: bool = False) -> dict:
     """Run one scene in `directory`; return its manifest.
 
     A run folder whose manifest says `done` for the same scene is left as it is unless `force`;
     a failed or interrupted one is started again. `after(directory, manifest)` runs once the
     LIGGGHTS run is done (ingest, analysis) and may return entries to add to the manifest.
     `packing`: the `settled.data` of a finished run with the same `packing_key`, to start from
-    instead of filling and settling again.
+    instead of filling and settling again. An unfinished run resumes from its last checkpoint and
+    a finished one asked for more cycles is extended (`checkpoints.plan_run`) unless `from_scratch`.
     """
     directory = Path(directory)
     d = derive(scene)
     np = np or scene.numerics.np
     shash = scene_hash(scene)
     old = read_manifest(directory)
-    if old and not force:
+    plan = checkpoints.plan_run(scene, d, directory, old, from_scratch=from_scratch or force)
+    if old and not force and plan.mode != "extend":
         if old.get("scene_sha256") != shash and old.get("status") == "done":
             raise EmbankmentError(f"{directory} holds a finished run of a different scene: "
                                   "use --force to replace it, or another --out")
@@ -362,13 +370,17 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
         # a `running` manifest read under the folder's lock is stale: its driver is gone
     profile = profile or Profile()
     cmd = profile.command(np)  # fails early when the binary is missing
-    for name in (strobe_file(scene.output.dump_format), FORCE_FILE, LOG_FILE, SCREEN_FILE, SETTLED_FILE,
-                 PACKING_FILE):
-        (directory / name).unlink(missing_ok=True)
+    if plan.goes_on:
+        checkpoints.prepare(directory, scene, plan)
+    else:
+        checkpoints.clear(directory)
+        for name in (strobe_file(scene.output.dump_format), FORCE_FILE, LOG_FILE, SCREEN_FILE, SETTLED_FILE,
+                     PACKING_FILE):
+            (directory / name).unlink(missing_ok=True)
     packing = Path(packing) if packing is not None else None
     if packing is not None and not packing.is_file():
         raise EmbankmentError(f"packing file {packing} does not exist")
-    deck_hash = write_input(scene, directory, d, packing)
+    deck_hash = write_input(scene, directory, d, packing, resume=plan)
     manifest = {
         "name": scene.name, "status": "running", "scene": scene.to_dict(), "scene_sha256": shash,
         "derived": d.to_dict(), "deck_sha256": deck_hash, "files": output_files(scene),
@@ -376,14 +388,20 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
         "started": _now(), "ended": None, "wall_s": None, "liggghts_version": None,
         "previous_attempts": _previous_attempts(old), "packing_key": packing_key(scene),
         "packing_source": str(packing) if packing is not None else None,
+        "resumed_from_cycle": plan.cycle if plan.mode == "resume" else None,
+        "extended_from_cycle": plan.cycle if plan.mode == "extend" else None,
+        "start_note": plan.note, "checkpoints": checkpoints.record(directory, d),
     }
     write_json_atomic(directory / MANIFEST, manifest)
     t0 = time.perf_counter()
-    total = (0 if packing else 2 * d.settle_steps) + (d.settle_steps if scene.lid else 0) + d.cycle_steps
+    total = (d.cycle_steps - plan.step if plan.goes_on else
+             (0 if packing else 2 * d.settle_steps) + (d.settle_steps if scene.lid else 0) + d.cycle_steps)
 
     def finish(status, **extra):
         manifest.update(status=status, ended=_now(), wall_s=round(time.perf_counter() - t0, 3),
-                        liggghts_version=liggghts_version(directory), **extra)
+                        liggghts_version=liggghts_version(directory),
+                        checkpoints=checkpoints.after_attempt(directory, scene, d),
+                        **extra)
         write_json_atomic(directory / MANIFEST, manifest)
 
     try:

@@ -87,11 +87,13 @@ class Grains:
 
 @dataclass(frozen=True)
 class Material:
-    youngs_modulus_pa: float = spec(_rule(lambda v: 1e4 <= v <= 1e12, "must lie within [1e4, 1e12] Pa"))
     poisson_ratio: float = spec(_rule(lambda v: 0 <= v < 0.5, "must lie within [0, 0.5)"))
     restitution: float = spec(_rule(lambda v: 0 < v <= 1, "must lie within (0, 1]"))
     friction_deg: float = spec(angle, doc="grain-grain contact friction angle (atan of the coefficient); not the macroscopic phi")
     wall_friction_deg: float = spec(angle, doc="grain-bulldozer contact friction angle")
+    youngs_modulus_pa: float | None = spec(_rule(lambda v: 1e4 <= v <= 1e12, "must lie within [1e4, 1e12] Pa"), None,
+                                           doc="Young's modulus of the grains; default: the softest within the overlap "
+                                               "budget [numerics] max_overlap")
     plate_friction_deg: float | None = spec(angle, None, doc="grain-plate contact friction angle; default wall_friction_deg")
     floor_friction_deg: float | None = spec(angle, None, doc="grain-floor contact friction angle; default friction_deg")
     rolling_friction: float = spec(_rule(lambda v: 0 <= v < 1, "must lie within [0, 1)"), 0.0,
@@ -115,6 +117,16 @@ class Bulldozer:
                             doc="a column of touching grains of diameter D carried by the wall, their front at its "
                                 "face (the mesh moves behind them); their friction with the pile is wall_friction_deg, "
                                 "their roughness adds to it (phi_w ~ phi); inplane and plates only")
+    until_steady: bool | None = spec(None, None,
+                                     doc="stop before `cycles` (then an upper bound) once the free-surface slope and "
+                                         "the peak push force are both steady over the last `steady_window_cycles` "
+                                         "(checked every `steady_check_cycles`); default false")
+    steady_window_cycles: int | None = spec(_rule(lambda v: 3 <= v <= 10000, "must be an integer within [3, 10000]"),
+                                            None, doc="until_steady: the cycles over which both series must be steady; "
+                                                      "default 6")
+    steady_check_cycles: int | None = spec(_rule(lambda v: 1 <= v <= 10000, "must be an integer within [1, 10000]"),
+                                           None, doc="until_steady: cycles between two checks; default "
+                                                     "[numerics] checkpoint_every_cycles")
 
 
 @dataclass(frozen=True)
@@ -153,6 +165,15 @@ class Numerics:
     thermo_every: int | None = spec(_rule(lambda v: 1 <= v <= INT32_MAX,
                                           f"must be an integer within [1, {INT32_MAX}] (LIGGGHTS' int)"), None,
                                     doc="thermo output interval in steps; default about 1% of a stage")
+    checkpoint_every_cycles: int | None = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"),
+                                               None, doc="cycles between LIGGGHTS restarts (written at the pulled-back "
+                                                         "extreme, the last two kept, and at the end of the run), default 5: "
+                                                         "a run that stops resumes from the last one, a finished run is "
+                                                         "extended from its end")
+    max_overlap: float | None = spec(_rule(lambda v: 1e-4 <= v <= 0.1, "must lie within [1e-4, 0.1] (of D)"), None,
+                                     doc="largest grain overlap allowed, in mean diameters, default 0.01: without "
+                                         "[material] youngs_modulus_pa, the softest Young's modulus whose predicted "
+                                         "largest overlap stays within it is used (derived.py says how it is predicted)")
 
 
 @dataclass(frozen=True)
@@ -326,6 +347,7 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
     if m.kind == "cylinders":
         problems += _cylinder_problems(scene)
     problems += _mixture_problems(scene)
+    problems += _steady_problems(b)
     if problems:
         raise SceneError(problems, source)
     try:
@@ -401,6 +423,23 @@ def _mixture_problems(scene: Scene) -> list[tuple[str, object, str]]:
         problems.append(("[geometry] rough_floor", True, "applies to kind = inplane or plates only"))
     if m.kind == "cylinders" and scene.bulldozer.rough_face:
         problems.append(("[bulldozer] rough_face", True, "applies to kind = inplane or plates only"))
+    return problems
+
+
+STEADY_WINDOW_CYCLES = 6  # default bulldozer.steady_window_cycles
+
+
+def _steady_problems(b: Bulldozer) -> list[tuple[str, object, str]]:
+    problems = []
+    if not b.until_steady:
+        for key in ("steady_window_cycles", "steady_check_cycles"):
+            if getattr(b, key) is not None:
+                problems.append((f"[bulldozer] {key}", getattr(b, key), "applies with until_steady = true only"))
+        return problems
+    window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
+    if b.cycles <= window:
+        problems.append(("[bulldozer] cycles", b.cycles, f"must exceed steady_window_cycles ({window}) with "
+                         "until_steady: the series must reach the window before it can be steady over it"))
     return problems
 
 
@@ -543,7 +582,9 @@ def scene_reference() -> str:
             f"  its mass at most {LID_MAX_PILE_MASSES:g} times the pile's (estimated grain count times grain mass);",
             f"- every stage at most {INT32_MAX} steps (LIGGGHTS' `run N` is a 32-bit int), and so every",
             "  output interval (thermo, dumps, the force series);",
-            "- `output.contacts` not with cylinders.", ""]
+            "- `output.contacts` not with cylinders;",
+            "- `steady_window_cycles` and `steady_check_cycles` only with `until_steady = true`, and then",
+            "  `cycles` (the upper bound) above the window.", ""]
     return "\n".join(out)
 
 

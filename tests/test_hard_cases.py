@@ -68,11 +68,13 @@ def test_largest_and_smallest_strokes(tiny_dict, tmp_path, stroke):
 
 
 def thermo_rows(run_dir, stage="cycles"):
-    """Thermo rows (step, atoms, ke, ...) printed during one stage of the deck."""
+    """Thermo rows (step, atoms, ke, ...) printed during one stage of the deck (the cyclic stage
+    runs on across its checkpoints)."""
     rows, inside = [], False
     for line in (run_dir / "screen.txt").read_text(errors="replace").splitlines():
         if line.startswith("EMBANKMENT stage="):
-            inside = line.startswith(f"EMBANKMENT stage={stage} ")
+            inside = line.startswith(f"EMBANKMENT stage={stage} ") or (
+                inside and line.startswith("EMBANKMENT stage=checkpoint "))
             continue
         parts = line.split()
         if inside and len(parts) == 7 and parts[0].isdigit():
