@@ -1,0 +1,244 @@
+"""The calibration of the demo pile: first-cycle phi and phi_w for several contact settings, and
+phi against the stroke. (a) Runs the plan below (one-cycle runs of runs/demo.toml, one per seed,
+through liggghts_driver.flows.calibrate.measure_angles), skipping every (setting, seed) whose
+result file exists; each result is a small JSON file under runs/results/calibration/.
+(b) Regenerates the tables of docs/calibration.md from those files alone.
+
+    .venv/bin/python bench/calibration_table.py run [--jobs 2] [--only NAME ...] [--runs /tmp/calib-runs]
+    .venv/bin/python bench/calibration_table.py tables            # prints the Markdown tables
+    .venv/bin/python bench/calibration_table.py tables --write    # and puts them into docs/calibration.md
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from analysis.physics.calibration import cyclic_uncertainty, fit_angles  # noqa: E402
+from analysis.physics.coulomb import cyclic_solution  # noqa: E402
+from analysis.physics.statistics import t_interval  # noqa: E402
+
+SCENE = ROOT / "runs" / "demo.toml"
+RESULTS = ROOT / "runs" / "results" / "calibration"
+DOC = ROOT / "docs" / "calibration.md"
+BEGIN, END = "<!-- tables: begin (bench/calibration_table.py tables --write) -->", "<!-- tables: end -->"
+
+MU09 = 42.0  # friction_deg of a contact coefficient 0.9 (atan 0.9 = 41.99 deg)
+# name -> (overrides of runs/demo.toml, seeds, table); the demo's material is contact friction
+# 0.5 (26.6 deg), wall friction 10 deg, no rolling friction, stroke 10 mm.
+PLAN: dict[str, tuple[dict, list[int], str]] = {
+    "base": ({}, [1, 2, 3, 4], "friction"),
+    "roll0.1": ({"material.rolling_friction": 0.1}, [1, 2, 3, 4], "friction"),
+    "roll0.2": ({"material.rolling_friction": 0.2}, [1, 2, 3, 4], "friction"),
+    "roll0.3": ({"material.rolling_friction": 0.3}, [1, 2, 3, 4], "friction"),
+    "mu0.9-roll0.3": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3}, [1, 2, 3, 4], "friction"),
+    "mu0.9-roll0.3-wall20": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
+                              "material.wall_friction_deg": 20.0}, [1, 2, 3, 4], "friction"),
+    "mu0.9-roll0.3-rough": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
+                             "bulldozer.rough_face": True}, [1, 2, 3, 4], "friction"),
+    "mu0.9-roll0.3-rough-wall42": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
+                                    "material.wall_friction_deg": MU09, "bulldozer.rough_face": True},
+                                   [1, 2, 3, 4], "friction"),
+    # phi against the stroke, base material (10 mm is the `base` setting)
+    "stroke5": ({"bulldozer.amplitude_m": 0.005}, [1, 2, 3], "stroke"),
+    "stroke15": ({"bulldozer.amplitude_m": 0.015}, [1, 2, 3], "stroke"),
+    "stroke20": ({"bulldozer.amplitude_m": 0.020}, [1, 2, 3], "stroke"),
+    "stroke25": ({"bulldozer.amplitude_m": 0.025}, [1, 2, 3], "stroke"),
+    "stroke30": ({"bulldozer.amplitude_m": 0.030}, [1, 2, 3], "stroke"),
+}
+KEEP = ("phi_from_ratio_deg", "phi_deg", "phi_w_deg", "ratio", "ratio_rel", "P_passive_N", "P_active_N",
+        "P_passive_rel", "P_active_rel", "h0_m", "h_push_m", "h_pull_m", "bulk_density_kg_m3",
+        "wall_friction_contact_deg")
+
+
+def result_path(name: str, seed: int) -> Path:
+    return RESULTS / f"{name}-seed{seed}.json"
+
+
+def run_one(name: str, overrides: dict, seed: int, runs_root: str) -> str:
+    """One one-cycle run of the demo pile with `overrides` and `seed`; writes its result file."""
+    from liggghts_driver.flows.calibrate import measure_angles
+    from liggghts_driver.scene import apply_overrides, load_scene, scene_from_dict
+
+    scene = scene_from_dict(apply_overrides(load_scene(SCENE).to_dict(), {**overrides, "model.seed": seed}))
+    out = Path(runs_root) / name
+    t0 = time.perf_counter()
+    m = measure_angles(scene, out, seeds=1)
+    elapsed = time.perf_counter() - t0
+    manifest = json.loads((out / f"seed{seed}" / "manifest.json").read_text())
+    row = m["runs"][0]
+    record = {"setting": name, "scene": str(SCENE.relative_to(ROOT)), "overrides": overrides, "seed": seed,
+              "cycles": 1, "amplitude_m": scene.bulldozer.amplitude_m,
+              "grains": manifest.get("derived", {}).get("grains") or manifest.get("grains"),
+              "liggghts_wall_s": manifest.get("wall_s"), "total_wall_s": round(elapsed, 2),
+              **{k: row.get(k) for k in KEEP}}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    result_path(name, seed).write_text(json.dumps(record, indent=1) + "\n")
+    return f"{name} seed {seed}: phi(ratio) = {row['phi_from_ratio_deg']:.1f} deg, {elapsed:.0f} s"
+
+
+def run_plan(jobs: int, only: list[str] | None, runs_root: str) -> None:
+    todo = [(n, ov, s) for n, (ov, seeds, _) in PLAN.items() if not only or n in only
+            for s in seeds if not result_path(n, s).exists()]
+    print(f"{len(todo)} runs to do", flush=True)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(run_one, n, ov, s, runs_root): (n, s) for n, ov, s in todo}
+        for f in as_completed(futures):
+            try:
+                print(f.result(), flush=True)
+            except Exception as exc:  # a failed run is reported and left without a result file
+                print(f"{futures[f]}: FAILED {type(exc).__name__}: {exc}", flush=True)
+
+
+# ---------------------------------------------------------------- tables from the result files
+def load_results() -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for p in sorted(RESULTS.glob("*.json")):
+        r = json.loads(p.read_text())
+        out.setdefault(r["setting"], []).append(r)
+    return out
+
+
+def fmt(iv, digits=1) -> str:
+    if iv.half_width is None:
+        return f"{iv.mean:.{digits}f} (no interval)"
+    return f"{iv.mean:.{digits}f} +/- {iv.half_width:.{digits}f}"
+
+
+def t95(n: int) -> float:
+    return float(stats.t.ppf(0.975, n - 1))
+
+
+def summarise(rows: list[dict]) -> dict:
+    n = len(rows)
+    phi_r = t_interval([r["phi_from_ratio_deg"] for r in rows])
+    wall = rows[0]["wall_friction_contact_deg"]
+    joint = fit_angles([r["P_passive_rel"] for r in rows], [r["P_active_rel"] for r in rows])
+    s = {"n": n, "phi_ratio": phi_r, "wall": wall, "joint": joint,
+         "ratio": t_interval([r["ratio_rel"] for r in rows]),
+         "Pp": t_interval([r["P_passive_rel"] for r in rows]), "Pa": t_interval([r["P_active_rel"] for r in rows]),
+         "h0": t_interval([r["h0_m"] for r in rows]), "wall_s": float(np.mean([r["total_wall_s"] for r in rows])),
+         "core_s": float(np.sum([r["total_wall_s"] for r in rows]))}
+    # beta_cyclic from the ratio's phi at the contact wall friction (phi's SE propagated)
+    try:
+        cu = cyclic_uncertainty(phi_r.mean, wall, [[(phi_r.se or 0.0) ** 2, 0.0], [0.0, 0.0]])
+        s["beta_ratio"] = (cu["beta_cyclic_deg"], cu["beta_cyclic_deg_sd"])
+    except ValueError:
+        s["beta_ratio"] = None
+    # beta_cyclic from the joint fit and its covariance
+    s["beta_joint"] = None
+    if not joint["at_bound"] and joint["covariance"] is not None:
+        try:
+            cu = cyclic_uncertainty(joint["phi_deg"], joint["phi_w_deg"], joint["covariance"])
+            s["beta_joint"] = (cu["beta_cyclic_deg"], cu["beta_cyclic_deg_sd"])
+        except ValueError:
+            pass
+    return s
+
+
+def beta_cell(b, n) -> str:
+    if b is None:
+        return "none"
+    return f"{b[0]:.1f} +/- {b[1]:.1f} (95%: +/- {t95(n) * b[1]:.1f})"
+
+
+def domain_cell(phi, phi_w) -> str:
+    return f"{2 * phi + phi_w:.0f}" + ("" if cyclic_solution(phi, phi_w).alpha_deg is not None else " (outside)")
+
+
+def describe(ov: dict) -> tuple[str, str, str, str]:
+    mu = math.tan(math.radians(ov.get("material.friction_deg", 26.6)))
+    return (f"{mu:.1f}", f"{ov.get('material.rolling_friction', 0.0):g}",
+            f"{ov.get('material.wall_friction_deg', 10.0):g}", "rough" if ov.get("bulldozer.rough_face") else "flat")
+
+
+def tables() -> str:
+    res = load_results()
+    lines = ["### Friction settings (stroke 10 mm, x0/h0 = 0.17, first cycle)", "",
+             "Mean +/- 95% Student-t half-width over n seeds; the joint fit's +/- is t(n-1) times its "
+             "standard error; beta_cyclic +/- its propagated standard uncertainty (95% in brackets).", "",
+             "| setting | contact mu | rolling | wall (deg) | face | n | phi, ratio (deg) | beta_cyclic at (phi, wall) | "
+             "phi, joint (deg) | phi_w, joint (deg) | 2 phi + phi_w, joint | beta_cyclic, joint (deg) | s per run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, (ov, _, kind) in PLAN.items():
+        if kind != "friction" or name not in res:
+            continue
+        s = summarise(res[name])
+        j = s["joint"]
+        jp = (f"{j['phi_deg']:.1f} +/- {j['phi_half_width_deg']:.1f}" if j["phi_half_width_deg"] is not None
+              else f"{j['phi_deg']:.1f}") + (" (at bound)" if j["at_bound"] else "")
+        jw = (f"{j['phi_w_deg']:.1f} +/- {j['phi_w_half_width_deg']:.1f}" if j["phi_w_half_width_deg"] is not None
+              else f"{j['phi_w_deg']:.1f}")
+        lines.append(f"| {name} | {' | '.join(describe(ov))} | {s['n']} | {fmt(s['phi_ratio'])} | "
+                     f"{beta_cell(s['beta_ratio'], s['n'])} | {jp} | {jw} | {domain_cell(j['phi_deg'], j['phi_w_deg'])} | "
+                     f"{beta_cell(s['beta_joint'], s['n'])} | {s['wall_s']:.0f} |")
+    lines += ["", "Force levels behind the fits (units of rho_bulk g h^2/2 x thickness, h the height at the wall "
+              "at the end of each half cycle; mean +/- 95% half-width):", "",
+              "| setting | n | P_passive | P_active | ratio | h0 (mm) |", "|---|---|---|---|---|---|"]
+    for name, (ov, _, kind) in PLAN.items():
+        if kind == "friction" and name in res:
+            s = summarise(res[name])
+            lines.append(f"| {name} | {s['n']} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} | {fmt(s['ratio'], 1)} | "
+                         f"{1e3 * s['h0'].mean:.1f} |")
+    lines += ["", "### phi against the stroke (base material: contact mu 0.5, wall 10 deg, no rolling friction)", "",
+              "| stroke (mm) | x0/D | x0/h0 | n | phi, ratio (deg) | phi, joint (deg) | phi_w, joint (deg) | P_passive | P_active |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    strokes = [("base", 0.01)] + [(n, ov["bulldozer.amplitude_m"]) for n, (ov, _, k) in PLAN.items() if k == "stroke"]
+    for name, x0 in sorted(strokes, key=lambda t: t[1]):
+        if name not in res:
+            continue
+        s = summarise(res[name])
+        j = s["joint"]
+        jp = f"{j['phi_deg']:.1f}" + (f" +/- {j['phi_half_width_deg']:.1f}" if j["phi_half_width_deg"] else "") + \
+             (" (at bound)" if j["at_bound"] else "")
+        jw = f"{j['phi_w_deg']:.1f}" + (f" +/- {j['phi_w_half_width_deg']:.1f}" if j["phi_w_half_width_deg"] else "")
+        lines.append(f"| {1e3 * x0:g} | {x0 / 0.005:g} | {x0 / s['h0'].mean:.2f} | {s['n']} | {fmt(s['phi_ratio'])} | "
+                     f"{jp} | {jw} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} |")
+    total = sum(r["total_wall_s"] for rows in res.values() for r in rows)
+    nruns = sum(len(rows) for rows in res.values())
+    lines += ["", f"{nruns} one-cycle runs, {total / 60:.0f} min of wall time in all (one core each, "
+              f"on a shared 2-core machine)."]
+    return "\n".join(lines) + "\n"
+
+
+def write_doc(text: str) -> None:
+    doc = DOC.read_text()
+    if BEGIN not in doc or END not in doc:
+        raise SystemExit(f"{DOC}: markers {BEGIN!r} and {END!r} not found")
+    head, rest = doc.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    DOC.write_text(head + BEGIN + "\n\n" + text + "\n" + END + tail)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("--jobs", type=int, default=2, help="LIGGGHTS processes at once (default 2)")
+    r.add_argument("--only", nargs="*", help="settings of the plan to run (default all)")
+    r.add_argument("--runs", default="/tmp/calib-runs", help="folder of the run folders (disposable)")
+    t = sub.add_parser("tables")
+    t.add_argument("--write", action="store_true", help=f"replace the tables in {DOC.relative_to(ROOT)}")
+    args = ap.parse_args(argv)
+    if args.cmd == "run":
+        run_plan(args.jobs, args.only, args.runs)
+    else:
+        text = tables()
+        print(text)
+        if args.write:
+            write_doc(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
