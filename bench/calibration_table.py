@@ -33,6 +33,9 @@ RESULTS = ROOT / "runs" / "results" / "calibration"
 DOC = ROOT / "docs" / "calibration.md"
 BEGIN, END = "<!-- tables: begin (bench/calibration_table.py tables --write) -->", "<!-- tables: end -->"
 
+EIGHT = list(range(1, 9))
+JAM_OVERLAP = 0.05  # a run whose largest overlap exceeds 5% of D (the driver warns above 1%) has a grain
+# pinched by the rigid wall; its forces measure the pinch, not the packing, and it is left out
 MU09 = 42.0  # friction_deg of a contact coefficient 0.9 (atan 0.9 = 41.99 deg)
 # name -> (overrides of runs/demo.toml, seeds, table); the demo's material is contact friction
 # 0.5 (26.6 deg), wall friction 10 deg, no rolling friction, stroke 10 mm.
@@ -41,20 +44,23 @@ PLAN: dict[str, tuple[dict, list[int], str]] = {
     "roll0.1": ({"material.rolling_friction": 0.1}, [1, 2, 3, 4], "friction"),
     "roll0.2": ({"material.rolling_friction": 0.2}, [1, 2, 3, 4], "friction"),
     "roll0.3": ({"material.rolling_friction": 0.3}, [1, 2, 3, 4], "friction"),
-    "mu0.9-roll0.3": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3}, [1, 2, 3, 4], "friction"),
+    "mu0.9-roll0.3": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3}, EIGHT, "friction"),
     "mu0.9-roll0.3-wall20": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
                               "material.wall_friction_deg": 20.0}, [1, 2, 3, 4], "friction"),
     "mu0.9-roll0.3-rough": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
-                             "bulldozer.rough_face": True}, [1, 2, 3, 4], "friction"),
+                             "bulldozer.rough_face": True}, EIGHT, "friction"),
+    "mu0.9-roll0.3-rough-wall20": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
+                                    "material.wall_friction_deg": 20.0, "bulldozer.rough_face": True},
+                                   [1, 2, 3, 4], "friction"),
     "mu0.9-roll0.3-rough-wall42": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
                                     "material.wall_friction_deg": MU09, "bulldozer.rough_face": True},
                                    [1, 2, 3, 4], "friction"),
     # phi against the stroke, base material (10 mm is the `base` setting)
-    "stroke5": ({"bulldozer.amplitude_m": 0.005}, [1, 2, 3], "stroke"),
-    "stroke15": ({"bulldozer.amplitude_m": 0.015}, [1, 2, 3], "stroke"),
-    "stroke20": ({"bulldozer.amplitude_m": 0.020}, [1, 2, 3], "stroke"),
-    "stroke25": ({"bulldozer.amplitude_m": 0.025}, [1, 2, 3], "stroke"),
-    "stroke30": ({"bulldozer.amplitude_m": 0.030}, [1, 2, 3], "stroke"),
+    "stroke5": ({"bulldozer.amplitude_m": 0.005}, [1, 2, 3, 4], "stroke"),
+    "stroke15": ({"bulldozer.amplitude_m": 0.015}, [1, 2, 3, 4], "stroke"),
+    "stroke20": ({"bulldozer.amplitude_m": 0.020}, [1, 2, 3, 4], "stroke"),
+    "stroke25": ({"bulldozer.amplitude_m": 0.025}, [1, 2, 3, 4], "stroke"),
+    "stroke30": ({"bulldozer.amplitude_m": 0.030}, [1, 2, 3, 4], "stroke"),
 }
 KEEP = ("phi_from_ratio_deg", "phi_deg", "phi_w_deg", "ratio", "ratio_rel", "P_passive_N", "P_active_N",
         "P_passive_rel", "P_active_rel", "h0_m", "h_push_m", "h_pull_m", "bulk_density_kg_m3",
@@ -73,18 +79,34 @@ def run_one(name: str, overrides: dict, seed: int, runs_root: str) -> str:
     scene = scene_from_dict(apply_overrides(load_scene(SCENE).to_dict(), {**overrides, "model.seed": seed}))
     out = Path(runs_root) / name
     t0 = time.perf_counter()
-    m = measure_angles(scene, out, seeds=1)
+    try:
+        row, error = measure_angles(scene, out, seeds=1)["runs"][0], None
+    except ValueError as exc:  # the run finished but its forces fit no wedge (e.g. a pull force <= 0)
+        row, error = raw_forces(out / f"seed{seed}"), f"{type(exc).__name__}: {exc}"
     elapsed = time.perf_counter() - t0
     manifest = json.loads((out / f"seed{seed}" / "manifest.json").read_text())
-    row = m["runs"][0]
     record = {"setting": name, "scene": str(SCENE.relative_to(ROOT)), "overrides": overrides, "seed": seed,
               "cycles": 1, "amplitude_m": scene.bulldozer.amplitude_m,
               "grains": manifest.get("derived", {}).get("grains") or manifest.get("grains"),
               "liggghts_wall_s": manifest.get("wall_s"), "total_wall_s": round(elapsed, 2),
-              **{k: row.get(k) for k in KEEP}}
+              "max_overlap_rel": manifest.get("max_overlap_rel"),
+              **{k: row.get(k) for k in KEEP}, "error": error}
     RESULTS.mkdir(parents=True, exist_ok=True)
     result_path(name, seed).write_text(json.dumps(record, indent=1) + "\n")
-    return f"{name} seed {seed}: phi(ratio) = {row['phi_from_ratio_deg']:.1f} deg, {elapsed:.0f} s"
+    phi = row.get("phi_from_ratio_deg")
+    return f"{name} seed {seed}: " + (f"phi(ratio) = {phi:.1f} deg" if phi is not None else error) + f", {elapsed:.0f} s"
+
+
+def raw_forces(folder: Path) -> dict:
+    """The first cycle's wall forces (N) of a finished run whose angles could not be measured."""
+    from analysis.io.h5md import load
+    from analysis.physics.calibration import first_cycle_forces
+    from liggghts_driver.runfolder import hdf5_path
+
+    run = load(hdf5_path(folder))
+    P_p, P_a = first_cycle_forces(run.force, int(run.manifest["derived"]["steps_per_half_cycle"]))
+    return {"P_passive_N": P_p, "P_active_N": P_a, "ratio": P_p / P_a if P_a else None,
+            "wall_friction_contact_deg": run.manifest["scene"]["material"]["wall_friction_deg"]}
 
 
 def run_plan(jobs: int, only: list[str] | None, runs_root: str) -> None:
@@ -119,16 +141,20 @@ def t95(n: int) -> float:
     return float(stats.t.ppf(0.975, n - 1))
 
 
-def summarise(rows: list[dict]) -> dict:
+def summarise(all_rows: list[dict]) -> dict:
+    """Intervals over the runs whose angles were measured (`n`), out of `runs`."""
+    rows = [r for r in all_rows if r.get("phi_from_ratio_deg") is not None
+            and (r.get("max_overlap_rel") or 0.0) <= JAM_OVERLAP]
+    if not rows:
+        return {"n": 0, "runs": len(all_rows)}
     n = len(rows)
     phi_r = t_interval([r["phi_from_ratio_deg"] for r in rows])
     wall = rows[0]["wall_friction_contact_deg"]
     joint = fit_angles([r["P_passive_rel"] for r in rows], [r["P_active_rel"] for r in rows])
-    s = {"n": n, "phi_ratio": phi_r, "wall": wall, "joint": joint,
+    s = {"n": n, "runs": len(all_rows), "phi_ratio": phi_r, "wall": wall, "joint": joint,
          "ratio": t_interval([r["ratio_rel"] for r in rows]),
          "Pp": t_interval([r["P_passive_rel"] for r in rows]), "Pa": t_interval([r["P_active_rel"] for r in rows]),
-         "h0": t_interval([r["h0_m"] for r in rows]), "wall_s": float(np.mean([r["total_wall_s"] for r in rows])),
-         "core_s": float(np.sum([r["total_wall_s"] for r in rows]))}
+         "h0": t_interval([r["h0_m"] for r in rows]), "wall_s": float(np.mean([r["total_wall_s"] for r in all_rows]))}
     # beta_cyclic from the ratio's phi at the contact wall friction (phi's SE propagated)
     try:
         cu = cyclic_uncertainty(phi_r.mean, wall, [[(phi_r.se or 0.0) ** 2, 0.0], [0.0, 0.0]])
@@ -144,6 +170,10 @@ def summarise(rows: list[dict]) -> dict:
         except ValueError:
             pass
     return s
+
+
+def n_cell(s) -> str:
+    return f"{s['n']}" if s["n"] == s["runs"] else f"{s['n']} of {s['runs']}"
 
 
 def beta_cell(b, n) -> str:
@@ -167,28 +197,31 @@ def tables() -> str:
     lines = ["### Friction settings (stroke 10 mm, x0/h0 = 0.17, first cycle)", "",
              "Mean +/- 95% Student-t half-width over n seeds; the joint fit's +/- is t(n-1) times its "
              "standard error; beta_cyclic +/- its propagated standard uncertainty (95% in brackets).", "",
-             "| setting | contact mu | rolling | wall (deg) | face | n | phi, ratio (deg) | beta_cyclic at (phi, wall) | "
+             "| setting | contact mu | rolling | wall (deg) | face | n | phi, ratio (deg) | 2 phi + wall | beta_cyclic at (phi, wall) | "
              "phi, joint (deg) | phi_w, joint (deg) | 2 phi + phi_w, joint | beta_cyclic, joint (deg) | s per run |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, (ov, _, kind) in PLAN.items():
         if kind != "friction" or name not in res:
             continue
         s = summarise(res[name])
+        if not s["n"]:
+            lines.append(f"| {name} | {' | '.join(describe(ov))} | 0 of {s['runs']} | " + " | ".join(["-"] * 8) + " |")
+            continue
         j = s["joint"]
         jp = (f"{j['phi_deg']:.1f} +/- {j['phi_half_width_deg']:.1f}" if j["phi_half_width_deg"] is not None
               else f"{j['phi_deg']:.1f}") + (" (at bound)" if j["at_bound"] else "")
         jw = (f"{j['phi_w_deg']:.1f} +/- {j['phi_w_half_width_deg']:.1f}" if j["phi_w_half_width_deg"] is not None
               else f"{j['phi_w_deg']:.1f}")
-        lines.append(f"| {name} | {' | '.join(describe(ov))} | {s['n']} | {fmt(s['phi_ratio'])} | "
-                     f"{beta_cell(s['beta_ratio'], s['n'])} | {jp} | {jw} | {domain_cell(j['phi_deg'], j['phi_w_deg'])} | "
+        lines.append(f"| {name} | {' | '.join(describe(ov))} | {n_cell(s)} | {fmt(s['phi_ratio'])} | "
+                     f"{domain_cell(s['phi_ratio'].mean, s['wall'])} | {beta_cell(s['beta_ratio'], s['n'])} | {jp} | {jw} | {domain_cell(j['phi_deg'], j['phi_w_deg'])} | "
                      f"{beta_cell(s['beta_joint'], s['n'])} | {s['wall_s']:.0f} |")
     lines += ["", "Force levels behind the fits (units of rho_bulk g h^2/2 x thickness, h the height at the wall "
               "at the end of each half cycle; mean +/- 95% half-width):", "",
               "| setting | n | P_passive | P_active | ratio | h0 (mm) |", "|---|---|---|---|---|---|"]
     for name, (ov, _, kind) in PLAN.items():
-        if kind == "friction" and name in res:
+        if kind == "friction" and name in res and summarise(res[name])["n"]:
             s = summarise(res[name])
-            lines.append(f"| {name} | {s['n']} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} | {fmt(s['ratio'], 1)} | "
+            lines.append(f"| {name} | {n_cell(s)} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} | {fmt(s['ratio'], 1)} | "
                          f"{1e3 * s['h0'].mean:.1f} |")
     lines += ["", "### phi against the stroke (base material: contact mu 0.5, wall 10 deg, no rolling friction)", "",
               "| stroke (mm) | x0/D | x0/h0 | n | phi, ratio (deg) | phi, joint (deg) | phi_w, joint (deg) | P_passive | P_active |",
@@ -202,7 +235,7 @@ def tables() -> str:
         jp = f"{j['phi_deg']:.1f}" + (f" +/- {j['phi_half_width_deg']:.1f}" if j["phi_half_width_deg"] else "") + \
              (" (at bound)" if j["at_bound"] else "")
         jw = f"{j['phi_w_deg']:.1f}" + (f" +/- {j['phi_w_half_width_deg']:.1f}" if j["phi_w_half_width_deg"] else "")
-        lines.append(f"| {1e3 * x0:g} | {x0 / 0.005:g} | {x0 / s['h0'].mean:.2f} | {s['n']} | {fmt(s['phi_ratio'])} | "
+        lines.append(f"| {1e3 * x0:g} | {x0 / 0.005:g} | {x0 / s['h0'].mean:.2f} | {n_cell(s)} | {fmt(s['phi_ratio'])} | "
                      f"{jp} | {jw} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} |")
     total = sum(r["total_wall_s"] for rows in res.values() for r in rows)
     nruns = sum(len(rows) for rows in res.values())
