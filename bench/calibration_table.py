@@ -41,6 +41,7 @@ MU09 = 42.0  # friction_deg of a contact coefficient 0.9 (atan 0.9 = 41.99 deg)
 # 0.5 (26.6 deg), wall friction 10 deg, no rolling friction, stroke 10 mm.
 PLAN: dict[str, tuple[dict, list[int], str]] = {
     "base": ({}, [1, 2, 3, 4], "friction"),
+    "roll0.05": ({"material.rolling_friction": 0.05}, [1, 2, 3, 4], "friction"),
     "roll0.1": ({"material.rolling_friction": 0.1}, [1, 2, 3, 4], "friction"),
     "roll0.2": ({"material.rolling_friction": 0.2}, [1, 2, 3, 4], "friction"),
     "roll0.3": ({"material.rolling_friction": 0.3}, [1, 2, 3, 4], "friction"),
@@ -61,6 +62,8 @@ PLAN: dict[str, tuple[dict, list[int], str]] = {
     "stroke20": ({"bulldozer.amplitude_m": 0.020}, [1, 2, 3, 4], "stroke"),
     "stroke25": ({"bulldozer.amplitude_m": 0.025}, [1, 2, 3, 4], "stroke"),
     "stroke30": ({"bulldozer.amplitude_m": 0.030}, [1, 2, 3, 4], "stroke"),
+    # the 20 mm stroke at half the wall speed: is the fall of phi with the stroke a rate effect?
+    "stroke20-T2": ({"bulldozer.amplitude_m": 0.020, "bulldozer.period_s": 2.0}, [1, 2, 3, 4], "rate"),
 }
 KEEP = ("phi_from_ratio_deg", "phi_deg", "phi_w_deg", "ratio", "ratio_rel", "P_passive_N", "P_active_N",
         "P_passive_rel", "P_active_rel", "h0_m", "h_push_m", "h_pull_m", "bulk_density_kg_m3",
