@@ -226,19 +226,22 @@ def tables() -> str:
             s = summarise(res[name])
             lines.append(f"| {name} | {n_cell(s)} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} | {fmt(s['ratio'], 1)} | "
                          f"{1e3 * s['h0'].mean:.1f} |")
-    lines += ["", "### phi against the stroke (base material: contact mu 0.5, wall 10 deg, no rolling friction)", "",
+    lines += ["", "### phi against the stroke (base material: contact mu 0.5, wall 10 deg, no rolling friction; T = 1 s "
+              "unless said)", "",
               "| stroke (mm) | x0/D | x0/h0 | n | phi, ratio (deg) | phi, joint (deg) | phi_w, joint (deg) | P_passive | P_active |",
               "|---|---|---|---|---|---|---|---|---|"]
-    strokes = [("base", 0.01)] + [(n, ov["bulldozer.amplitude_m"]) for n, (ov, _, k) in PLAN.items() if k == "stroke"]
-    for name, x0 in sorted(strokes, key=lambda t: t[1]):
+    strokes = [("base", 0.01, 1.0)] + [(n, ov["bulldozer.amplitude_m"], ov.get("bulldozer.period_s", 1.0))
+                                       for n, (ov, _, k) in PLAN.items() if k in ("stroke", "rate")]
+    for name, x0, period in sorted(strokes, key=lambda t: (t[1], t[2])):
         if name not in res:
             continue
+        label = f"{1e3 * x0:g}" + (f" (T = {period:g} s)" if period != 1.0 else "")
         s = summarise(res[name])
         j = s["joint"]
         jp = f"{j['phi_deg']:.1f}" + (f" +/- {j['phi_half_width_deg']:.1f}" if j["phi_half_width_deg"] else "") + \
              (" (at bound)" if j["at_bound"] else "")
         jw = f"{j['phi_w_deg']:.1f}" + (f" +/- {j['phi_w_half_width_deg']:.1f}" if j["phi_w_half_width_deg"] else "")
-        lines.append(f"| {1e3 * x0:g} | {x0 / 0.005:g} | {x0 / s['h0'].mean:.2f} | {n_cell(s)} | {fmt(s['phi_ratio'])} | "
+        lines.append(f"| {label} | {x0 / 0.005:g} | {x0 / s['h0'].mean:.2f} | {n_cell(s)} | {fmt(s['phi_ratio'])} | "
                      f"{jp} | {jw} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} |")
     total = sum(r["total_wall_s"] for rows in res.values() for r in rows)
     nruns = sum(len(rows) for rows in res.values())
