@@ -24,7 +24,7 @@ from scipy import stats
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from analysis.physics.calibration import cyclic_uncertainty, fit_angles  # noqa: E402
+from analysis.physics.calibration import cyclic_uncertainty, fit_angles, phi_from_ratio  # noqa: E402
 from analysis.physics.coulomb import cyclic_solution  # noqa: E402
 from analysis.physics.statistics import t_interval  # noqa: E402
 
@@ -156,8 +156,12 @@ def summarise(all_rows: list[dict]) -> dict:
     joint = fit_angles([r["P_passive_rel"] for r in rows], [r["P_active_rel"] for r in rows])
     s = {"n": n, "runs": len(all_rows), "phi_ratio": phi_r, "wall": wall, "joint": joint,
          "ratio": t_interval([r["ratio_rel"] for r in rows]),
+         # phi from the force ratio in newtons: both forces over the same height (the settled h0)
+         "phi_raw": t_interval([phi_from_ratio(r["ratio"], r["wall_friction_contact_deg"]) for r in rows]),
          "Pp": t_interval([r["P_passive_rel"] for r in rows]), "Pa": t_interval([r["P_active_rel"] for r in rows]),
-         "h0": t_interval([r["h0_m"] for r in rows]), "wall_s": float(np.mean([r["total_wall_s"] for r in all_rows]))}
+         "h0": t_interval([r["h0_m"] for r in rows]), "h_push": t_interval([r["h_push_m"] for r in rows]),
+         "h_pull": t_interval([r["h_pull_m"] for r in rows]),
+         "Pp_N": t_interval([r["P_passive_N"] for r in rows]), "Pa_N": t_interval([r["P_active_N"] for r in rows]), "wall_s": float(np.mean([r["total_wall_s"] for r in all_rows]))}
     # beta_cyclic from the ratio's phi at the contact wall friction (phi's SE propagated)
     try:
         cu = cyclic_uncertainty(phi_r.mean, wall, [[(phi_r.se or 0.0) ** 2, 0.0], [0.0, 0.0]])
@@ -220,16 +224,18 @@ def tables() -> str:
                      f"{beta_cell(s['beta_joint'], s['n'])} | {s['wall_s']:.0f} |")
     lines += ["", "Force levels behind the fits (units of rho_bulk g h^2/2 x thickness, h the height at the wall "
               "at the end of each half cycle; mean +/- 95% half-width):", "",
-              "| setting | n | P_passive | P_active | ratio | h0 (mm) |", "|---|---|---|---|---|---|"]
+              "| setting | n | P_passive | P_active | ratio of the two | settled h0 (mm) | phi from the ratio in N (deg) |",
+              "|---|---|---|---|---|---|---|"]
     for name, (ov, _, kind) in PLAN.items():
         if kind == "friction" and name in res and summarise(res[name])["n"]:
             s = summarise(res[name])
             lines.append(f"| {name} | {n_cell(s)} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} | {fmt(s['ratio'], 1)} | "
-                         f"{1e3 * s['h0'].mean:.1f} |")
+                         f"{1e3 * s['h0'].mean:.1f} | {fmt(s['phi_raw'])} |")
     lines += ["", "### phi against the stroke (base material: contact mu 0.5, wall 10 deg, no rolling friction; T = 1 s "
               "unless said)", "",
-              "| stroke (mm) | x0/D | x0/h0 | n | phi, ratio (deg) | phi, joint (deg) | phi_w, joint (deg) | P_passive | P_active |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| stroke (mm) | x0/D | x0/h0 | n | phi, ratio (deg) | phi, joint (deg) | phi_w, joint (deg) | P_passive | P_active | "
+              "h push / h pull (mm) | P_passive (N) | P_active (N) | phi from the ratio in N (deg) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     strokes = [("base", 0.01, 1.0)] + [(n, ov["bulldozer.amplitude_m"], ov.get("bulldozer.period_s", 1.0))
                                        for n, (ov, _, k) in PLAN.items() if k in ("stroke", "rate")]
     for name, x0, period in sorted(strokes, key=lambda t: (t[1], t[2])):
@@ -242,7 +248,8 @@ def tables() -> str:
              (" (at bound)" if j["at_bound"] else "")
         jw = f"{j['phi_w_deg']:.1f}" + (f" +/- {j['phi_w_half_width_deg']:.1f}" if j["phi_w_half_width_deg"] else "")
         lines.append(f"| {label} | {x0 / 0.005:g} | {x0 / s['h0'].mean:.2f} | {n_cell(s)} | {fmt(s['phi_ratio'])} | "
-                     f"{jp} | {jw} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} |")
+                     f"{jp} | {jw} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} | {1e3 * s['h_push'].mean:.1f} / {1e3 * s['h_pull'].mean:.1f} | "
+                     f"{fmt(s['Pp_N'], 3)} | {fmt(s['Pa_N'], 4)} | {fmt(s['phi_raw'])} |")
     total = sum(r["total_wall_s"] for rows in res.values() for r in rows)
     nruns = sum(len(rows) for rows in res.values())
     lines += ["", f"{nruns} one-cycle runs, {total / 60:.0f} min of wall time in all (one core each, "
