@@ -24,9 +24,9 @@ from scipy import stats
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from analysis.physics.calibration import cyclic_uncertainty, fit_angles, phi_from_ratio  # noqa: E402
-from analysis.physics.coulomb import cyclic_solution  # noqa: E402
-from analysis.physics.statistics import t_interval  # noqa: E402
+from analysis.physics.calibration import cyclic_uncertainty, fit_angles, phi_from_ratio
+from analysis.physics.coulomb import cyclic_solution
+from analysis.physics.statistics import t_interval
 
 SCENE = ROOT / "runs" / "demo.toml"
 RESULTS = ROOT / "runs" / "results" / "calibration"
@@ -121,7 +121,7 @@ def run_plan(jobs: int, only: list[str] | None, runs_root: str) -> None:
         for f in as_completed(futures):
             try:
                 print(f.result(), flush=True)
-            except Exception as exc:  # a failed run is reported and left without a result file
+            except Exception as exc:  # noqa: BLE001 -- a failed run is reported and left without a result file
                 print(f"{futures[f]}: FAILED {type(exc).__name__}: {exc}", flush=True)
 
 
@@ -202,10 +202,10 @@ def describe(ov: dict) -> tuple[str, str, str, str]:
 def tables() -> str:
     res = load_results()
     lines = ["### Friction settings (stroke 10 mm, x0/h0 = 0.17, first cycle)", "",
-             "Mean +/- 95% Student-t half-width over n seeds; the joint fit's +/- is t(n-1) times its "
-             "standard error; beta_cyclic +/- its propagated standard uncertainty (95% in brackets).", "",
-             "| setting | contact mu | rolling | wall (deg) | face | n | phi, ratio (deg) | 2 phi + wall | beta_cyclic at (phi, wall) | "
-             "phi, joint (deg) | phi_w, joint (deg) | 2 phi + phi_w, joint | beta_cyclic, joint (deg) | s per run |",
+             ("Mean +/- 95% Student-t half-width over n seeds; the joint fit's +/- is t(n-1) times its "
+             "standard error; beta_cyclic +/- its propagated standard uncertainty (95% in brackets)."), "",
+             ("| setting | contact mu | rolling | wall (deg) | face | n | phi, ratio (deg) | 2 phi + wall | beta_cyclic at (phi, wall) | "
+             "phi, joint (deg) | phi_w, joint (deg) | 2 phi + phi_w, joint | beta_cyclic, joint (deg) | s per run |"),
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, (ov, _, kind) in PLAN.items():
         if kind != "friction" or name not in res:
@@ -222,8 +222,8 @@ def tables() -> str:
         lines.append(f"| {name} | {' | '.join(describe(ov))} | {n_cell(s)} | {fmt(s['phi_ratio'])} | "
                      f"{domain_cell(s['phi_ratio'].mean, s['wall'])} | {beta_cell(s['beta_ratio'], s['n'])} | {jp} | {jw} | {domain_cell(j['phi_deg'], j['phi_w_deg'])} | "
                      f"{beta_cell(s['beta_joint'], s['n'])} | {s['wall_s']:.0f} |")
-    lines += ["", "Force levels behind the fits (units of rho_bulk g h^2/2 x thickness, h the height at the wall "
-              "at the end of each half cycle; mean +/- 95% half-width):", "",
+    lines += ["", ("Force levels behind the fits (units of rho_bulk g h^2/2 x thickness, h the height at the wall "
+              "at the end of each half cycle; mean +/- 95% half-width):"), "",
               "| setting | n | P_passive | P_active | ratio of the two | settled h0 (mm) | phi from the ratio in N (deg) |",
               "|---|---|---|---|---|---|---|"]
     for name, (ov, _, kind) in PLAN.items():
@@ -231,10 +231,10 @@ def tables() -> str:
             s = summarise(res[name])
             lines.append(f"| {name} | {n_cell(s)} | {fmt(s['Pp'], 2)} | {fmt(s['Pa'], 3)} | {fmt(s['ratio'], 1)} | "
                          f"{1e3 * s['h0'].mean:.1f} | {fmt(s['phi_raw'])} |")
-    lines += ["", "### phi against the stroke (base material: contact mu 0.5, wall 10 deg, no rolling friction; T = 1 s "
-              "unless said)", "",
-              "| stroke (mm) | x0/D | x0/h0 | n | phi, ratio (deg) | phi, joint (deg) | phi_w, joint (deg) | P_passive | P_active | "
-              "h push / h pull (mm) | P_passive (N) | P_active (N) | phi from the ratio in N (deg) |",
+    lines += ["", ("### phi against the stroke (base material: contact mu 0.5, wall 10 deg, no rolling friction; T = 1 s "
+              "unless said)"), "",
+              ("| stroke (mm) | x0/D | x0/h0 | n | phi, ratio (deg) | phi, joint (deg) | phi_w, joint (deg) | P_passive | P_active | "
+              "h push / h pull (mm) | P_passive (N) | P_active (N) | phi from the ratio in N (deg) |"),
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     strokes = [("base", 0.01, 1.0)] + [(n, ov["bulldozer.amplitude_m"], ov.get("bulldozer.period_s", 1.0))
                                        for n, (ov, _, k) in PLAN.items() if k in ("stroke", "rate")]
@@ -252,8 +252,8 @@ def tables() -> str:
                      f"{fmt(s['Pp_N'], 3)} | {fmt(s['Pa_N'], 4)} | {fmt(s['phi_raw'])} |")
     total = sum(r["total_wall_s"] for rows in res.values() for r in rows)
     nruns = sum(len(rows) for rows in res.values())
-    lines += ["", f"{nruns} one-cycle runs, {total / 60:.0f} min of wall time in all (one core each, "
-              f"on a shared 2-core machine)."]
+    lines += ["", (f"{nruns} one-cycle runs, {total / 60:.0f} min of wall time in all (one core each, "
+              f"on a shared 2-core machine).")]
     return "\n".join(lines) + "\n"
 
 
