@@ -40,7 +40,7 @@ MU09 = 42.0  # friction_deg of a contact coefficient 0.9 (atan 0.9 = 41.99 deg)
 # name -> (overrides of runs/demo.toml, seeds, table); the demo's material is contact friction
 # 0.5 (26.6 deg), wall friction 10 deg, no rolling friction, stroke 10 mm.
 PLAN: dict[str, tuple[dict, list[int], str]] = {
-    "base": ({}, [1, 2, 3, 4], "friction"),
+    "base": ({}, EIGHT, "friction"),
     "roll0.05": ({"material.rolling_friction": 0.05}, [1, 2, 3, 4], "friction"),
     "roll0.1": ({"material.rolling_friction": 0.1}, [1, 2, 3, 4], "friction"),
     "roll0.2": ({"material.rolling_friction": 0.2}, [1, 2, 3, 4], "friction"),
@@ -49,7 +49,7 @@ PLAN: dict[str, tuple[dict, list[int], str]] = {
     "mu0.9-roll0.3-wall20": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
                               "material.wall_friction_deg": 20.0}, [1, 2, 3, 4], "friction"),
     "mu0.9-roll0.3-rough": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
-                             "bulldozer.rough_face": True}, EIGHT, "friction"),
+                             "bulldozer.rough_face": True}, list(range(1, 17)), "friction"),
     "mu0.9-roll0.3-rough-wall20": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
                                     "material.wall_friction_deg": 20.0, "bulldozer.rough_face": True},
                                    [1, 2, 3, 4], "friction"),
