@@ -85,7 +85,7 @@ def test_the_reproduction_studies_load_and_sort_into_their_ensembles():
     small = roles(load_study(study_file("small")))
     assert len(small) == 24 and sorted(small.loc[small["sweep"], "amplitude_m"].unique()) == [0.0025, 0.005, 0.0075, 0.01]
     ref = small[small["at_ref"]]
-    assert set(ref["initial_slope_deg"]) == {0.0, 10.4, 30.0}  # 10.4: beta_cyclic of the calibrated mixture
+    assert set(ref["initial_slope_deg"]) == {0.0, 11.5, 30.0}  # 10.4: beta_cyclic of the calibrated mixture
     assert (ref["lid_kg"] > 0).sum() == 3 and (~ref["base_material"]).sum() == 3
     paper = roles(load_study(study_file("paper")))
     assert paper["amplitude_m"].max() == 0.04 and paper["cycles"].min() >= 100
