@@ -140,3 +140,25 @@ def test_cyclic_uncertainty_propagates_the_angles_covariance():
     u = cyclic_uncertainty(24.0, 10.0, [[1.0, 0.0], [0.0, 0.0]])  # phi +/- 1 deg alone
     shifted = cyclic_solution(25.0, 10.0).beta_deg - cyclic_solution(23.0, 10.0).beta_deg
     assert u["beta_cyclic_deg_sd"] == pytest.approx(shifted / 2, rel=0.02)
+
+
+@pytest.mark.liggghts
+def test_a_seed_that_cannot_be_measured_is_listed_and_the_others_kept(tiny_dict, tmp_path, monkeypatch):
+    from liggghts_driver.flows import calibrate
+    from liggghts_driver.scene import apply_overrides, scene_from_dict
+
+    real, calls = calibrate.measure, []
+
+    def measure(run):
+        calls.append(run.path)
+        if len(calls) == 2:
+            raise ValueError("ratio 0.5: no wedge gives it")
+        return real(run)
+
+    monkeypatch.setattr(calibrate, "measure", measure)
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.008}))
+    m = calibrate.measure_angles(scene, tmp_path, seeds=3)
+    assert m["n"] == 2 and len(m["runs"]) == 2
+    assert [f["seed"] for f in m["failed"]] == [scene.model.seed + 1]
+    assert "no wedge" in m["failed"][0]["reason"]
+    assert m["phi_from_ratio_deg_n"] == 2 and m["phi_from_ratio_deg_ci95"] > 0

@@ -35,7 +35,14 @@ def main(args) -> int:
             print(f"rolling friction {h['rolling_friction']:.4f}: phi = {h['phi_deg']:.1f} +/- {h['phi_err_deg'] or 0:.1f} deg")
         print(f"found rolling_friction = {result['rolling_friction']:.4f}" if result["found"] else result["reason"])
     else:
-        f = lambda k: f"{result[k]:.1f} +/- {result[k + '_err'] or 0:.1f}" if result[k] is not None else "n/a"
-        print(f"{args.seeds} seeds: phi (force ratio, phi_w = contact wall friction) = {f('phi_from_ratio_deg')} deg; "
-              f"fitted to both forces: phi = {f('phi_deg')} deg, phi_w = {f('phi_w_deg')} deg")
+        def f(key):
+            if result[key] is None:
+                return "n/a"
+            ci = result[key + "_ci95"]
+            return f"{result[key]:.1f}" + (f" +/- {ci:.1f}" if ci is not None else "") + f" (n = {result[key + '_n']})"
+        print(f"{result['n']} of {args.seeds} seeds measured, 95% Student-t intervals: phi (force ratio, phi_w = "
+              f"contact wall friction) = {f('phi_from_ratio_deg')} deg; fitted to both forces: phi = {f('phi_deg')} "
+              f"deg, phi_w = {f('phi_w_deg')} deg")
+        for bad in result["failed"]:
+            print(f"seed {bad['seed']} not measured: {bad['reason']}")
     return 0

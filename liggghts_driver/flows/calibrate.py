@@ -2,7 +2,9 @@
 that gives a requested phi.
 
 Each measurement is an ensemble of one-cycle runs differing only by their seed (single runs of a
-small pile scatter by 10-30%): the angles are reported as mean and standard error.
+small pile scatter by 10-30%): the angles are reported as mean, standard error and Student-t
+95% half-width with the number of seeds measured (a seed whose forces no wedge fits is listed
+under `failed` and left out).
 """
 from __future__ import annotations
 
@@ -12,8 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from analysis.io.h5md import load
+from analysis.errors import AnalysisError
 from analysis.physics.calibration import fit_angles, measure
+from analysis.physics.statistics import t_interval
 
+from ..errors import EmbankmentError
 from ..runner import run_scene
 from ..scene import Scene, apply_overrides, scene_from_dict
 from .postprocess import ingest_folder
@@ -27,17 +32,26 @@ def _variant(scene: Scene, **overrides) -> Scene:
 
 def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool | None = False) -> dict:
     """Run `seeds` one-cycle realisations of `scene` and measure their macroscopic angles."""
-    rows = []
+    rows, failed = [], []
     for k in range(seeds):
         s = _variant(scene, **{"model.seed": scene.model.seed + k})
         folder = Path(out_dir) / f"seed{s.model.seed}"
         run_scene(s, folder, progress=progress)
-        rows.append(measure(load(ingest_folder(folder))))
-    out = {"runs": rows, "seeds": seeds}
+        try:
+            rows.append(measure(load(ingest_folder(folder))))
+        except (AnalysisError, ValueError) as exc:  # e.g. a force ratio no wedge gives: keep the others
+            failed.append({"seed": s.model.seed, "folder": str(folder), "reason": str(exc)})
+    if not rows:
+        raise EmbankmentError(f"no seed of {seeds} could be measured: {failed[0]['reason']}")
+    out = {"runs": rows, "seeds": seeds, "n": len(rows), "failed": failed}
     for key in ("phi_from_ratio_deg", "phi_deg", "phi_w_deg", "ratio", "P_passive_rel", "P_active_rel"):
         values = np.array([r[key] for r in rows if r.get(key) is not None], float)
-        out[key] = float(values.mean()) if len(values) else None
-        out[key + "_err"] = float(values.std(ddof=1) / math.sqrt(len(values))) if len(values) > 1 else None
+        values = values[np.isfinite(values)]
+        ci = t_interval(values) if len(values) else None
+        out[key] = ci.mean if ci else None
+        out[key + "_err"] = ci.sd / math.sqrt(ci.n) if ci and ci.n > 1 else None  # standard error
+        out[key + "_ci95"] = ci.half_width if ci else None  # Student-t 95% half-width, n - 1 dof
+        out[key + "_n"] = ci.n if ci else 0
     # phi and phi_w fitted together to the ensemble's two force levels, with their covariance
     out["joint"] = fit_angles([r["P_passive_rel"] for r in rows], [r["P_active_rel"] for r in rows])
     return out
