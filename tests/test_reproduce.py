@@ -116,8 +116,12 @@ def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
     row = next(line for line in section1.splitlines() if line.startswith("| x0 = 6 mm | "))
     phi = float(row.split("|")[2].split("+/-")[0])
     assert 5 < phi < 45
-    exponent = re.search(r"Convection speed: a power law through all runs gives x0\^(-?[\d.]+) \+/- ([\d.]+)", text)
-    assert exponent and np.isfinite(float(exponent.group(1)))
+    exponent = re.search(r"Convection speed: a power law through all runs gives x0\^(-?[\d.]+) \(SE ([\d.]+), "
+                         r"(\d+) dof\)", text)
+    assert exponent and np.isfinite(float(exponent.group(1))) and int(exponent.group(3)) >= 1
+    # ensemble numbers carry their n, and comparisons with theory a Student-t p-value
+    assert "(n = 2)" in section1
+    assert re.search(r"combined SD, p = [\d.e-]+ with n = \d", text)
 
     # a second call runs nothing and rewrites the same report from the finished runs
     again = subprocess.run(cmd[:-2] + ["--no-run"], cwd=ROOT, capture_output=True, text=True, timeout=300)

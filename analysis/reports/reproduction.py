@@ -22,7 +22,10 @@ from analysis.io.atomic import atomic_path, write_text_atomic
 from analysis.views import reproduction as rf
 from analysis.views.figures import push_pull_figure, tracks_figure
 from analysis.reports.measurements import local_exponents, passive_curve, power_law
+from analysis.errors import InvalidParameter
+from analysis.physics.calibration import cyclic_uncertainty
 from analysis.physics.coulomb import predict
+from analysis.physics.statistics import compare_to_theory, t_interval
 
 FIGURES = ("starts.png", "hardening.png", "speed_maps.png", "tracks.png", "push_pull.png",
            "scaling.png", "regions.png")
@@ -58,7 +61,7 @@ def write_report(m: Measured, path: Path) -> None:
     doc.p(f"Written by `embankment reproduce` from the study file `{m.study_file}` ({len(m.runs)} "
           f"runs measured, {len(m.missing)} missing). Every figure and number below comes from "
           "these runs. An ensemble is the runs of one setting differing only by seed, reported as "
-          "mean +/- standard error (SE) unless said otherwise. Forces are in units of "
+          "mean +/- the half-width of its Student-t 95% interval, with n, unless said otherwise. Forces are in units of "
           "rho_bulk g h0^2/2 times the layer thickness (rho_bulk and h0 measured per run and "
           "cycle). Each run is split into a transient and a steady window (its last half); steady "
           "values are averages over that window.")
@@ -100,19 +103,32 @@ class Context:
         return self.base["theory"] if self.base else None
 
 
+def _beta_cyclic_sd(phi, phi_w, phi_se, theory) -> float:
+    """The standard uncertainty of beta_cyclic that the calibrated phi's standard error carries
+    (phi_w is the contact wall friction, taken as exact: its own effect is stated apart)."""
+    if theory is None or theory["cyclic_reason"] is not None or not np.isfinite(phi_se):
+        return float("nan")
+    try:
+        return cyclic_uncertainty(phi, phi_w, [[phi_se ** 2, 0.0], [0.0, 0.0]])["beta_cyclic_deg_sd"]
+    except ValueError:  # the interval reaches where no cyclic solution exists
+        return float("nan")
+
+
 def calibrate(ref: pd.DataFrame) -> dict:
     """Per material: phi from the first cycle of its flat, free runs at the reference stroke
-    (mean and SE over seeds), phi_w the contact wall friction, and Coulomb's prediction."""
+    (mean, SE and the seeds' values), phi_w the contact wall friction, Coulomb's prediction and
+    the uncertainty of beta_cyclic propagated from phi's."""
     out = {}
     flat = ref[(ref["initial_slope_deg"] == 0) & (ref["lid_kg"] == 0)]
     for is_base, g in flat.groupby("base_material"):
         phi = g["calib_phi_from_ratio_deg"].dropna()
         phi_w = float(g["wall_friction_deg"].iloc[0])
         mean_phi = float(phi.mean()) if len(phi) else float("nan")
+        theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None
         out[bool(is_base)] = {
             "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
-            "runs": g,
-            "theory": predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None}
+            "phi_values": phi.to_numpy(), "runs": g, "theory": theory,
+            "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory)}
     return out
 
 
@@ -180,8 +196,15 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
     for slope, g in starts.groupby("initial_slope_deg"):
         v = g["beta_steady_deg"].dropna()
         parts.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start: {_pm(v)} deg "
-                     f"({_sigmas(v, beta_c)})")
-    doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f} deg: " + "; ".join(parts) + ".")
+                     f"({_against(v, beta_c, ctx.base['beta_cyclic_sd'])})")
+    sd = ctx.base["beta_cyclic_sd"]
+    unc = f" +/- {sd:.1f} (standard uncertainty from phi's)" if np.isfinite(sd) else ""
+    doc.p(f"beta_cyclic carries the uncertainty of the calibrated phi{unc}; phi_w is taken as the "
+          "contact wall friction, and moving it by 5 deg moves beta_cyclic by "
+          f"{_phi_w_sensitivity(ctx.base):.1f} deg (docs/calibration.md: the joint fit does not pin "
+          "phi_w down), so a slope that differs from beta_cyclic here may still agree with it at "
+          "another phi_w.")
+    doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts) + ".")
 
 
 def hardening_section(doc: "Doc", ctx: Context) -> None:
@@ -271,25 +294,27 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
     if sweep["amplitude_m"].nunique() < 2:
         return
     sw = sweep.groupby("amplitude_m")[["speed", "roll_flux", "D_xx", "drift_u", "beta_steady_deg",
-                                       "calib_phi_from_ratio_deg"]].agg(["mean", "sem", "count"])
-    sw.columns = [a if b == "mean" else f"{a}_{b}" for a, b in sw.columns]
+                                       "calib_phi_from_ratio_deg"]].agg(["mean", "sem", _ci, "count"])
+    sw.columns = [a if b == "mean" else f"{a}_{b.strip('_')}" for a, b in sw.columns]
     sw = sw.rename(columns={"speed_count": "n"}).reset_index()
     sw["drift_share"] = sw["drift_u"].abs() / sw["speed"]
     creeping = sw.loc[sw["drift_share"] > DRIFT_SHARE, "amplitude_m"].tolist()
     fits = {q: power_law(sweep["amplitude_m"], sweep[q]) for q in ("speed", "roll_flux")}
     d_fit = power_law(sweep["speed"], sweep["D_xx"])
     doc.figure(rf.scaling_figure(sw, fits, sweep, d_fit), "scaling.png",
-               "Convection speed and roll flux against stroke (ensemble mean +/- SE), and the "
+               "Convection speed and roll flux against stroke (ensemble mean +/- Student-t 95%), and the "
                "diffusion coefficient against the convection speed, one point per run (steady windows)", sweep)
     h0 = float(sweep["h0_nominal_m"].iloc[0])
     doc.table(["x0 (mm)", "x0/h0", "runs", "speed (mm/cycle)", "speed / x0", "|drift u| / speed",
                "roll flux (mm^2/cycle)", "D_xx (mm^2/cycle)", "steady beta (deg)", "phi from cycle 0 (deg)"],
               [[f"{r.amplitude_m * 1e3:g}", f"{r.amplitude_m / h0:.3f}", int(r.n),
-                f"{r.speed * 1e3:.3g} +/- {r.speed_sem * 1e3:.2g}", f"{r.speed / r.amplitude_m:.3g}",
-                f"{r.drift_share:.2f}", f"{r.roll_flux * 1e6:.3g} +/- {r.roll_flux_sem * 1e6:.2g}",
-                f"{r.D_xx * 1e6:.3g} +/- {r.D_xx_sem * 1e6:.2g}",
-                f"{r.beta_steady_deg:.1f} +/- {r.beta_steady_deg_sem:.1f}",
-                f"{r.calib_phi_from_ratio_deg:.1f} +/- {r.calib_phi_from_ratio_deg_sem:.1f}"] for r in sw.itertuples()])
+                f"{r.speed * 1e3:.3g} +/- {r.speed_ci * 1e3:.2g}", f"{r.speed / r.amplitude_m:.3g}",
+                f"{r.drift_share:.2f}", f"{r.roll_flux * 1e6:.3g} +/- {r.roll_flux_ci * 1e6:.2g}",
+                f"{r.D_xx * 1e6:.3g} +/- {r.D_xx_ci * 1e6:.2g}",
+                f"{r.beta_steady_deg:.1f} +/- {r.beta_steady_deg_ci:.1f}",
+                f"{r.calib_phi_from_ratio_deg:.1f} +/- {r.calib_phi_from_ratio_deg_ci:.1f}"] for r in sw.itertuples()])
+    doc.p("Intervals in this table are Student-t 95% over the seeds of each stroke (n in the "
+          "runs column).")
     doc.p("The last two columns: the slope of the steady window, and phi from the first push and "
           "pull of each stroke. A small stroke's first push does not reach full passive failure, "
           "so its force ratio gives a smaller phi: the calibration of section 1 uses the largest "
@@ -305,28 +330,29 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
     for q, name in (("speed", "convection speed"), ("roll_flux", "roll flux")):
         fit = fits[q]
         loc = local_exponents(sw["amplitude_m"], sw[q], sw[q + "_sem"])
-        doc.p(f"{name.capitalize()}: a power law through all runs gives x0^{fit['exponent']:.2f} +/- "
-              f"{fit['exponent_err']:.2f}; between neighbouring strokes the exponent is "
-              + ", ".join(f"{r.exponent:.2f} +/- {r.exponent_err:.2f} ({r.x_from * 1e3:g} to {r.x_to * 1e3:g} mm)"
+        doc.p(f"{name.capitalize()}: a power law through all runs gives x0^{fit['exponent']:.2f} (SE "
+              f"{fit['exponent_err']:.2f}, {fit['points'] - 2} dof); between neighbouring strokes the "
+              "exponent is "
+              + ", ".join(f"{r.exponent:.2f} (SE {r.exponent_err:.2f}, {r.x_from * 1e3:g} to {r.x_to * 1e3:g} mm)"
                           for r in loc.itertuples()) + ".")
-        text = (f"{name} ~ x0^{fit['exponent']:.2f} +/- {fit['exponent_err']:.2f} "
-                f"({_verdict(fit['exponent'], fit['exponent_err'], (1, 2))})"
+        text = (f"{name} ~ x0^{fit['exponent']:.2f} (SE {fit['exponent_err']:.2f}; "
+                f"{_verdict(fit['exponent'], fit['exponent_err'], (1, 2), fit['points'] - 2)})"
                 if np.isfinite(fit["exponent_err"]) else
                 f"{name}: too few runs for an exponent with an error ({fit['points']} points)")
         steady = sweep[~sweep["amplitude_m"].isin(creeping)]
         if creeping and steady["amplitude_m"].nunique() >= 2:
             sfit = power_law(steady["amplitude_m"], steady[q])
-            line = (f"x0^{sfit['exponent']:.2f} +/- {sfit['exponent_err']:.2f} over the strokes with a "
+            line = (f"x0^{sfit['exponent']:.2f} (SE {sfit['exponent_err']:.2f}) over the strokes with a "
                     f"steady roll ({', '.join(f'{a * 1e3:g}' for a in sorted(steady['amplitude_m'].unique()))} mm; "
-                    f"{_verdict(sfit['exponent'], sfit['exponent_err'], (1, 2))})")
+                    f"{_verdict(sfit['exponent'], sfit['exponent_err'], (1, 2), sfit['points'] - 2)})")
             doc.p(f"{name.capitalize()}: {line}.")
             text += f", {line}"
         answers.append(text)
     doc.p("The paper predicts an exponent of 2 at small strokes (the shear band does not move to "
           "first order in x0) and 1 at large ones. The roll flux is the largest value of the stream "
           "function, the grain area carried round the roll per cycle (the paper's j).")
-    doc.p(f"Diffusion: over the sweep's runs D_xx ~ speed^{d_fit['exponent']:.2f} +/- "
-          f"{d_fit['exponent_err']:.2f} ({d_fit['points']} runs; D is the MSD slope of the "
+    doc.p(f"Diffusion: over the sweep's runs D_xx ~ speed^{d_fit['exponent']:.2f} (SE "
+          f"{d_fit['exponent_err']:.2f}, {d_fit['points']} runs; D is the MSD slope of the "
           "displacements about the local mean flow, `analysis.physics.diffusion`). An exponent of 1 means a "
           "Peclet number v D_grain / D independent of the stroke.")
     if creeping:
@@ -335,8 +361,9 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
     doc.finding(f"Scaling with the stroke ({sw['amplitude_m'].min() * 1e3:g} to "
                 f"{sw['amplitude_m'].max() * 1e3:g} mm, x0/h0 = {sw['amplitude_m'].min() / h0:.3f} to "
                 f"{sw['amplitude_m'].max() / h0:.3f}): " + "; ".join(answers)
-                + (f". Diffusion against convection: D_xx ~ speed^{d_fit['exponent']:.2f} +/- "
-                   f"{d_fit['exponent_err']:.2f} ({_verdict(d_fit['exponent'], d_fit['exponent_err'], (1, 2))})."
+                + (f". Diffusion against convection: D_xx ~ speed^{d_fit['exponent']:.2f} (SE "
+                   f"{d_fit['exponent_err']:.2f}; a regression on a measured speed, flattened by that "
+                   f"speed's own noise; {_verdict(d_fit['exponent'], d_fit['exponent_err'], (1, 2), d_fit['points'] - 2)})."
                    if np.isfinite(d_fit["exponent_err"]) else "."))
 
 
@@ -346,7 +373,7 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
     if compare["setting"].nunique() < 2:
         return
     shares = pd.DataFrame({s: {**{f"share_{k}": g[f"share_{k}"].mean() for k in ("wall", "surface", "bulk")},
-                               **{f"share_{k}_sem": _sem(g[f"share_{k}"]) for k in ("wall", "surface", "bulk")}}
+                               **{f"share_{k}_ci": _ci(g[f"share_{k}"]) for k in ("wall", "surface", "bulk")}}
                            for s, g in compare.groupby("setting", sort=False)}).T
     doc.figure(rf.regions_figure(shares), "regions.png",
                "Share of the mean flow in the wall layer, the surface layer and the bulk (steady "
@@ -394,6 +421,17 @@ def cost_section(doc: "Doc", ctx: Context) -> None:
               f"scene), i.e. about {steps / rate / 3600:.3g} core-hours at that rate.")
 
 
+def _phi_w_sensitivity(mat) -> float:
+    """|beta_cyclic(phi, phi_w + 5) - beta_cyclic(phi, phi_w - 5)| / 2, deg."""
+    betas = []
+    for dw in (-5.0, 5.0):
+        try:
+            betas.append(predict(mat["phi"], max(mat["phi_w"] + dw, 0.0))["beta_cyclic_deg"])
+        except InvalidParameter:
+            return float("nan")
+    return abs(betas[1] - betas[0]) / 2 if None not in betas else float("nan")
+
+
 def _starts(ctx: Context) -> pd.DataFrame:
     ref = ctx.ref
     return ref[ref["base_material"] & (ref["lid_kg"] == 0)]
@@ -407,19 +445,26 @@ def _sem(values) -> float:
     return float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
 
 
+def _ci(values) -> float:
+    """Half-width of the Student-t 95% interval of the mean (n - 1 degrees of freedom)."""
+    v = pd.Series(values, dtype=float).dropna()
+    return t_interval(v).half_width if len(v) > 1 else float("nan")
+
+
 def _pm(values) -> str:
+    """mean +/- the half-width of its Student-t 95% interval, with n."""
     v = pd.Series(values, dtype=float).dropna()
     if v.empty:
         return "n/a"
     if len(v) == 1:
-        return f"{v.iloc[0]:.3g}"
-    return f"{v.mean():.3g} +/- {_sem(v):.2g}"
+        return f"{v.iloc[0]:.3g} (n = 1)"
+    ci = t_interval(v)
+    return f"{ci.mean:.3g} +/- {ci.half_width:.2g} (n = {ci.n})"
 
 
 def _angle(mat) -> str:
-    """A calibrated phi with its SE, or alone (one run)."""
-    err = mat["phi_err"]
-    return f"{mat['phi']:.1f} +/- {err:.2g}" if np.isfinite(err) else f"{mat['phi']:.1f} (one run)"
+    """A calibrated phi with its t interval, or alone (one run)."""
+    return _pm(mat["phi_values"]) if len(mat["phi_values"]) else f"{mat['phi']:.1f}"
 
 
 def _num(d, key, digits) -> str:
@@ -431,22 +476,28 @@ def _negative(values) -> str:
     return f"{int((v < 0).sum())} of {len(v)}"
 
 
-def _sigmas(values, target) -> str:
-    """How far an ensemble mean is from a target, in its SEs."""
+def _against(values, target, target_sd=0.0) -> str:
+    """How far an ensemble mean is from a theory value with its own standard uncertainty: the
+    difference, in combined SDs, with the two-sided p of Student's t (n - 1 dof)."""
     v = pd.Series(values, dtype=float).dropna()
-    se = _sem(v)
-    if not np.isfinite(se) or se == 0:
-        return f"{v.mean() - target:+.1f} deg from it"
-    return f"{(v.mean() - target) / se:+.1f} SE from it"
+    if len(v) < 2 or not np.isfinite(target_sd):
+        return f"{v.mean() - target:+.1f} deg from it, n = {len(v)}: not settled"
+    c = compare_to_theory(v, target, target_sd)
+    verdict = "differs" if c.p_value < 0.05 else "not distinguishable"
+    return (f"{c.difference:+.1f} deg = {c.n_sd:.1f} combined SD, p = {c.p_value:.2g} with n = {c.n}: "
+            f"{verdict}")
 
 
-def _verdict(value, err, targets) -> str:
-    """Which target exponents a measured one is consistent with (within 2 SE)."""
-    if not (np.isfinite(value) and np.isfinite(err) and err > 0):
+def _verdict(value, err, targets, dof) -> str:
+    """Which target exponents a fitted one (standard error `err`, `dof` degrees of freedom)
+    excludes at 95%: two-sided Student-t p-values."""
+    if not (np.isfinite(value) and np.isfinite(err) and err > 0 and dof >= 1):
         return "no error estimate"
-    parts = [f"{'consistent with' if abs(value - t) <= 2 * err else 'excludes'} {t} "
-             f"({abs(value - t) / err:.1f} SE)" for t in targets]
-    return ", ".join(parts)
+    parts = []
+    for t in targets:
+        p = float(2 * stats.t.sf(abs(value - t) / err, dof))
+        parts.append(f"{'excludes' if p < 0.05 else 'consistent with'} {t} (p = {p:.2g})")
+    return ", ".join(parts) + f", {dof} dof"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -493,7 +544,7 @@ class Doc:
         wall = pd.to_numeric(runs["wall_s"], errors="coerce")
         return (f"Runs: {len(runs)} ({', '.join(dict.fromkeys(runs['setting']))}; folders under "
                 f"`{self.m.run_folders}/`). Model: {'; '.join(sorted(set(runs['model'])))}. Error: "
-                "SE over seeds; model error in speed-vs-error.md. Cost: "
+                "Student-t 95% over seeds, n stated; model error in speed-vs-error.md. Cost: "
                 f"{wall.sum():.0f} s of LIGGGHTS in all, median {wall.median():.0f} s per run.")
 
     def runs_table(self):

@@ -83,10 +83,10 @@ SCALED = {"speed": ("mean convection speed (mm/cycle)", MM),
 
 def scaling_figure(sweep, fits: dict, runs, d_fit: dict) -> Figure:
     """One panel per scaled quantity (`SCALED`: speed, roll flux) against the stroke, ensemble
-    mean +/- SE with the fitted power law and x^1, x^2 guides; last panel D_xx against the
+    mean +/- Student-t 95% with the fitted power law and x^1, x^2 guides; last panel D_xx against the
     convection speed, one point per run.
 
-    sweep: DataFrame with amplitude_m and, per quantity q of `fits`, q and q_sem; runs:
+    sweep: DataFrame with amplitude_m and, per quantity q of `fits`, q and q_ci (t 95% half-width); runs:
     DataFrame with speed, D_xx, D_xx_err, amplitude_m."""
     fig = Figure(figsize=(4.6 * (len(fits) + 1), 4.2), layout="constrained")
     axes = fig.subplots(1, len(fits) + 1)
@@ -96,8 +96,8 @@ def scaling_figure(sweep, fits: dict, runs, d_fit: dict) -> Figure:
     for a, (q, fit) in zip(axes, fits.items()):
         label, unit = SCALED[q]
         y = sweep[q].to_numpy()
-        a.errorbar(x * MM, y * unit, yerr=sweep[q + "_sem"] * unit, fmt="o", capsize=3,
-                   label="simulation (mean +/- SE)")
+        a.errorbar(x * MM, y * unit, yerr=sweep[q + "_ci"] * unit, fmt="o", capsize=3,
+                   label="simulation (mean +/- t 95%)")
         if np.isfinite(fit["exponent"]):
             a.plot(xs * MM, fit["prefactor"] * xs ** fit["exponent"] * unit, "C0-", lw=1,
                    label=f"fit: x^{fit['exponent']:.2f} +/- {fit['exponent_err']:.2f}")
@@ -125,16 +125,16 @@ def scaling_figure(sweep, fits: dict, runs, d_fit: dict) -> Figure:
 
 
 def regions_figure(table, regions=("wall", "surface", "bulk")) -> Figure:
-    """Share of the mean flow per region (mean +/- SE), one group of bars per setting.
+    """Share of the mean flow per region (mean +/- Student-t 95%), one group of bars per setting.
 
-    table: DataFrame indexed by setting label with share_<region> and share_<region>_sem."""
+    table: DataFrame indexed by setting label with share_<region> and share_<region>_ci."""
     fig = Figure(figsize=(7.5, 3.8), layout="constrained")
     ax = fig.subplots()
     width = 0.8 / len(regions)
     pos = np.arange(len(table))
     for k, r in enumerate(regions):
         ax.bar(pos + (k - (len(regions) - 1) / 2) * width, table[f"share_{r}"], width,
-               yerr=table[f"share_{r}_sem"], capsize=3, label=r)
+               yerr=table[f"share_{r}_ci"], capsize=3, label=r)
     ax.set_xticks(pos, table.index, fontsize=8)
     ax.set_ylabel("share of the summed mean-flow speed")
     ax.legend(fontsize=8, title="region")
