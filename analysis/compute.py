@@ -47,7 +47,7 @@ from .physics.convection import (
 from .physics.coulomb import predict
 from .physics.diffusion import accumulated_paths, diffusion_coefficients, ensemble_msd, \
     fluctuations, msd_per_grain
-from .physics.surface import failure_angles, surface_profiles, surface_slope
+from .physics.surface import failure_angles, shear_band_angles, surface_profiles, surface_slope
 from .physics.wallforce import force_per_cycle, force_unit_N
 from .stress_stage import CELL_DIAMETERS, WIDTH_DIAMETERS, StressMaps, stress_maps
 
@@ -225,6 +225,9 @@ def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
     failure = None
     if wall_x is not None and k % 2 == 0:
         failure = failure_angles(positions[:, complete], wall_x, k)
+        band = shear_band_angles(positions[:, complete], wall_x, k, bin_m=bin_size,
+                                 reach_m=h0_nominal)
+        failure["alpha_strain_deg"] = band["alpha_strain_deg"].to_numpy()  # same half cycles, same order
 
     # tracks of a few grains, chosen near fixed points of the pile at the first frame
     chosen = _track_grains(positions[0], complete, h0_nominal, wall_or_zero[0])

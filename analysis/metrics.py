@@ -67,8 +67,11 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
         for half in HALVES:
             rows = res.failure[res.failure["half"] == half]
             m[f"alpha_{half}_deg"] = float(rows["alpha_deg"].iloc[-1]) if len(rows) else None
+            # the same half cycle's plane from the localisation of the shear strain
+            m[f"alpha_strain_{half}_deg"] = float(rows["alpha_strain_deg"].iloc[-1]) if len(rows) else None
     else:
         m["alpha_push_deg"] = m["alpha_pull_deg"] = None
+        m["alpha_strain_push_deg"] = m["alpha_strain_pull_deg"] = None
 
     m.update({"bulk_density_kg_m3": rho_bulk, "packing_fraction": packing[0],
               "packing_fraction_last": packing[1], "thickness_m": thickness})

@@ -106,3 +106,23 @@ def test_no_failure_plane_when_nothing_moves():
     positions[:] = positions[0]
     table = failure_angles(positions, wall)
     assert table["alpha_deg"].isna().all()
+
+
+def test_shear_band_angle_recovers_the_plane_a_rigid_wedge_slides_on():
+    from analysis.physics.surface import shear_band_angles
+
+    D = 0.005
+    gx, gz = np.meshgrid(np.arange(0.5, 60) * D / 2, np.arange(0.5, 24) * D / 2, indexing="ij")
+    x, z = gx.ravel(), gz.ravel()
+    for alpha in (25.0, 40.0):
+        t = np.radians(alpha)
+        wedge = z > x * np.tan(t)
+        step = 0.004 * np.stack([np.cos(t) * wedge, np.sin(t) * wedge], axis=1)
+        frames = np.zeros((3, x.size, 3))
+        frames[:, :, 0], frames[:, :, 2] = x, z
+        frames[1, :, 0] += step[:, 0]
+        frames[1, :, 2] += step[:, 1]
+        wall = np.array([0.0, 0.004 * np.cos(t), 0.0])
+        table = shear_band_angles(frames, wall, frames_per_cycle=2, bin_m=D, reach_m=0.05)
+        push = table[table["half"] == "push"]["alpha_strain_deg"].iloc[0]
+        assert push == pytest.approx(alpha, abs=3.0)

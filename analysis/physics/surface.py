@@ -167,3 +167,59 @@ def _running_median(h, size):
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows beyond the pile
         smooth = np.nanmedian(windows, axis=2)
     return np.where(np.isfinite(h), smooth, np.nan)
+
+
+def shear_band_angles(positions, wall_x_m, frames_per_cycle=2, bin_m=None, reach_m=None,
+                      min_count=2):
+    """Failure angle of each half cycle from the localisation of the shear strain.
+
+    Method: the displacements of the half cycle are binned by start position (cells of `bin_m`,
+    default 1.5 median spacings of the grains); the shear strain |du/dz + dw/dx| of that field
+    peaks on the band. In each column within `reach_m` of the foot of the wall (default the
+    pile's height), the band is at the cell of largest shear strain; the plane through the foot
+    z = (x - foot) tan(alpha) is fitted to those points by least squares. Unlike
+    `failure_angles`, no displacement threshold enters.
+
+    Returns a DataFrame, one row per half cycle in time order: cycle, half, alpha_strain_deg
+    (NaN when fewer than 3 columns hold a band).
+    """
+    positions = np.asarray(positions, dtype=float)
+    wall_x_m = np.asarray(wall_x_m, dtype=float)
+    xz = positions[..., [X, Z]]
+    top = float(np.nanmax(xz[0, :, 1]))
+    if bin_m is None:
+        bin_m = 1.5 * np.sqrt((np.nanmax(xz[0, :, 0]) - np.nanmin(xz[0, :, 0])) * top / xz.shape[1])
+    reach = top if reach_m is None else float(reach_m)
+    x_edges = np.arange(np.nanmin(xz[..., 0]), np.nanmax(xz[..., 0]) + bin_m, bin_m)
+    z_edges = np.arange(0.0, np.nanmax(xz[..., 1]) + bin_m, bin_m)
+    nx, nz = len(x_edges) - 1, len(z_edges) - 1
+    xc, zc = 0.5 * (x_edges[1:] + x_edges[:-1]), 0.5 * (z_edges[1:] + z_edges[:-1])
+    rows = []
+    for half in HALVES:
+        a_frames, b_frames = half_cycle_frames(len(positions), frames_per_cycle, half)
+        for a, b in zip(a_frames, b_frames):
+            start, step = xz[a], xz[b] - xz[a]
+            ok = np.isfinite(start).all(axis=1) & np.isfinite(step).all(axis=1)
+            ix = np.clip(np.searchsorted(x_edges, start[ok, 0], side="right") - 1, 0, nx - 1)
+            iz = np.clip(np.searchsorted(z_edges, start[ok, 1], side="right") - 1, 0, nz - 1)
+            cell = ix * nz + iz
+            count = np.bincount(cell, minlength=nx * nz)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                u = np.bincount(cell, step[ok, 0], nx * nz) / count
+                w = np.bincount(cell, step[ok, 1], nx * nz) / count
+            u[count < min_count] = np.nan
+            w[count < min_count] = np.nan
+            u, w = u.reshape(nx, nz), w.reshape(nx, nz)
+            gamma = np.abs(np.gradient(u, bin_m, axis=1) + np.gradient(w, bin_m, axis=0))
+            foot = 0.5 * (wall_x_m[a] + wall_x_m[b])
+            dx = xc - foot
+            cols = np.flatnonzero((dx > 0) & (dx <= reach) & np.isfinite(gamma).any(axis=1))
+            alpha = np.nan
+            if len(cols) >= 3:
+                band = zc[np.nanargmax(gamma[cols], axis=1)]
+                d = dx[cols]
+                alpha = float(np.degrees(np.arctan2(np.dot(d, band), np.dot(d, d))))
+            rows.append({"frame": a, "cycle": a // frames_per_cycle, "half": half,
+                         "alpha_strain_deg": alpha})
+    table = pd.DataFrame(rows).sort_values("frame", kind="stable")
+    return table.drop(columns="frame").reset_index(drop=True)

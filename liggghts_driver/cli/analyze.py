@@ -84,7 +84,8 @@ def _table(m: dict) -> str:
         f"{_fmt(m['beta_cyclic_deg'], '.1f')})",
         f"  alpha               {_fmt(m['alpha_push_deg'], '.1f')} deg push, "
         f"{_fmt(m['alpha_pull_deg'], '.1f')} deg pull (cyclic theory "
-        f"{_fmt(m['alpha_cyclic_deg'], '.1f')})",
+        f"{_fmt(m['alpha_cyclic_deg'], '.1f')}); from the shear strain "
+        f"{_fmt(m.get('alpha_strain_push_deg'), '.1f')}, {_fmt(m.get('alpha_strain_pull_deg'), '.1f')}",
         f"  P max, min          {_fmt(m['P_max_N'], '.4g')}, {_fmt(m['P_min_N'], '.4g')} N "
         f"({_fmt(m['P_max_rel'], '.3g')}, {_fmt(m['P_min_rel'], '.3g')} rho g h0^2 L/2; "
         f"cyclic theory {_fmt(m['P_passive_cyclic_N'], '.4g')}, "
