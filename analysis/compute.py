@@ -45,6 +45,7 @@ from .physics.convection import (
     tracks,
 )
 from .physics.coulomb import predict
+from .physics.packing import psi6_mean
 from .physics.diffusion import accumulated_paths, diffusion_coefficients, ensemble_msd, \
     fluctuations, msd_per_grain
 from .physics.surface import failure_angles, shear_band_angles, surface_profiles, surface_slope
@@ -52,6 +53,7 @@ from .physics.wallforce import force_per_cycle, force_unit_N
 from .stress_stage import CELL_DIAMETERS, WIDTH_DIAMETERS, StressMaps, stress_maps
 
 MIN_COUNT = 5                # samples a cell of the mean field needs (else NaN)
+PACKING_FRAMES = 12          # frames whose hexatic order is measured (freud: ~0.1-0.2 s per 2000 grains)
 MAX_LAG_CYCLES = 20
 LAYER_DIAMETERS = 3.0        # thickness of the wall and surface regions
 # the diffusion grid is coarsened (up to MAX_COARSEN times the field's cells) until the median
@@ -106,6 +108,7 @@ class Analysis:
     theory: dict | None
     metrics: dict = field(default_factory=dict)
     stress: StressMaps | None = None
+    packing: pd.DataFrame | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -294,11 +297,24 @@ def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
         radius=radius, wall_x=wall_x, field=fld, psi=psi, div=div, push=push, pull=pull,
         tracks=track_table, msd=msd, D=D, region=region, surface=surface,
         surface_x=surface_x, surface_h=surface_h, failure=failure, force=force, theory=theory,
-        stress=stress)
+        stress=stress, packing=_packing_order(positions, k))
     result.metrics = run_metrics(result, run, manifest, bin_size, window, layer, diffusion_info,
                               rho_bulk, (packing, packing_last), thickness, wall_source,
                               metrics_warnings)
     return result
+
+
+def _packing_order(positions, k, most: int = PACKING_FRAMES) -> pd.DataFrame:
+    """Mean local hexatic order |psi6| of up to `most` frames spread evenly over the run, the
+    first and the last among them (grains present in each), with their cycle and phase: the
+    pile's order through the cycles."""
+    frames = np.unique(np.linspace(0, len(positions) - 1, min(len(positions), most)).astype(int))
+    values = []
+    for frame in positions[frames]:
+        ok = np.isfinite(frame).all(axis=1)
+        values.append(psi6_mean(frame[ok, X], frame[ok, Z]) if ok.sum() > 6 else np.nan)
+    return pd.DataFrame({"frame": frames, "cycle": frames // k, "phase_rad": 2 * np.pi * (frames % k) / k,
+                         "psi6_mean": values})
 
 
 def _frames_per_cycle(run: Run, given) -> int:

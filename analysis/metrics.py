@@ -77,6 +77,9 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
               "packing_fraction_last": packing[1], "thickness_m": thickness})
     last = res.positions_last[np.isfinite(res.positions_last).all(axis=1)]
     m["psi6_mean"] = psi6_mean(last[:, X], last[:, Z]) if len(last) > 6 else None
+    if res.packing is not None:
+        m["psi6_mean_initial"] = float(res.packing["psi6_mean"].iloc[0])
+        m["psi6_mean_max"] = float(res.packing["psi6_mean"].max())
     unit = None
     if res.force is not None:
         complete = res.force[res.force["complete"]]

@@ -180,6 +180,11 @@ def test_analysis_group_holds_the_listed_datasets_and_tables(synthetic):
     assert m["P_max_rel"] * m["force_unit_N"] == pytest.approx(m["P_max_N"])
     assert set(tables["diffusion"]["coefficients"]["region"]) >= {"all", "bulk"}
     assert len(tables["surface"]["series"]) == 2 * N_CYCLES + 1
+    # the pile's order through the run: first and last frames among those measured
+    packing = tables["packing"]
+    assert packing["frame"].iloc[0] == 0 and packing["frame"].iloc[-1] == 2 * N_CYCLES
+    assert packing["psi6_mean"].between(0, 1).all()
+    assert m["psi6_mean_initial"] == pytest.approx(packing["psi6_mean"].iloc[0])
 
 
 def test_metrics_carry_the_theory_and_flag_a_run_that_is_not_quasi_static(synthetic):

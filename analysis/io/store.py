@@ -74,6 +74,8 @@ def _write_group(g: h5py.Group, res) -> None:
                                         "grid of /analysis/convection")
             _field(sub, hf, "m/half cycle")
     _table(g, "tracks", res.tracks)
+    if getattr(res, "packing", None) is not None:
+        _table(g, "packing", res.packing)
 
     if res.msd is not None:
         diff = g.create_group("diffusion")

@@ -208,6 +208,12 @@ def slope_force_figure(result) -> Figure:
                          label=f"beta_cyclic = {theory['beta_cyclic_deg']:.1f}°")
         ax_b.axhline(theory["phi_deg"], color="0.5", ls=":", lw=1,
                      label=f"phi = {theory['phi_deg']:g}°")
+    packing = getattr(result, "packing", None)
+    if packing is not None:
+        ax_o = ax_b.twinx()
+        ax_o.plot(packing["cycle"] + packing["phase_rad"] / (2 * np.pi), packing["psi6_mean"],
+                  color="0.6", lw=1)
+        ax_o.set(ylabel="mean |psi6| (grey)", ylim=(0, 1))
     window = m.get("slope_window_m") or [np.nan, np.nan]
     ax_b.set(xlabel="cycle", ylabel="beta (deg)",
              title=f"surface slope, fit {window[0] * 1e3:.0f}-{window[1] * 1e3:.0f} mm "
@@ -221,6 +227,9 @@ def slope_force_figure(result) -> Figure:
             offset = 0.25 if half == "push" else 0.75
             ax_a.plot(rows["cycle"] + offset, rows["alpha_deg"], marker + "-", color=color,
                       ms=4, lw=1, label=f"{half}")
+            if "alpha_strain_deg" in rows:
+                ax_a.plot(rows["cycle"] + offset, rows["alpha_strain_deg"], marker, color=color,
+                          mfc="none", ms=5, label=f"{half}, from the shear strain")
     if theory is not None:
         for key, name, ls in (("alpha_cyclic_deg", "cyclic", "--"),
                               ("alpha_passive_deg", "passive, beta=0", ":"),
