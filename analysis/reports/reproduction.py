@@ -67,7 +67,7 @@ def write_report(m: Measured, path: Path) -> None:
           "values are averages over that window.")
     doc.p("The model's own error (in-plane spheres and the default numerics against the most "
           "faithful setting) is measured in [speed-vs-error.md](speed-vs-error.md) in units of the "
-          "run-to-run spread: it adds to the SEs below up to about the spread of one run.")
+          "run-to-run spread: it adds to the intervals below up to about the spread of one run.")
     doc.lines += ["## Summary", "", SUMMARY_MARK, ""]
     doc.runs_table()
     for section in (forces_section, slope_section, hardening_section, flow_section,
