@@ -108,7 +108,7 @@ class Analysis:
     theory: dict | None
     metrics: dict = field(default_factory=dict)
     stress: StressMaps | None = None
-    packing: pd.DataFrame | None = None
+    packing: pd.DataFrame | None = None  # set by compute: `_packing_order`
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,9 +10,8 @@ import numpy as np
 
 from .io.store import jsonable
 from .physics import coulomb
-from .physics.convection import HALVES, X, Z, divergence_ratio, mean_speed
+from .physics.convection import HALVES, divergence_ratio, mean_speed
 from .physics.coulomb import predict
-from .physics.packing import psi6_mean
 from .physics.stress import failure_plane_angle_deg
 
 
@@ -75,11 +74,10 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
 
     m.update({"bulk_density_kg_m3": rho_bulk, "packing_fraction": packing[0],
               "packing_fraction_last": packing[1], "thickness_m": thickness})
-    last = res.positions_last[np.isfinite(res.positions_last).all(axis=1)]
-    m["psi6_mean"] = psi6_mean(last[:, X], last[:, Z]) if len(last) > 6 else None
-    if res.packing is not None:
-        m["psi6_mean_initial"] = float(res.packing["psi6_mean"].iloc[0])
-        m["psi6_mean_max"] = float(res.packing["psi6_mean"].max())
+    # the packing table holds the first and the last frame among those it measured
+    psi6 = res.packing["psi6_mean"]
+    m.update(psi6_mean=float(psi6.iloc[-1]), psi6_mean_initial=float(psi6.iloc[0]),
+             psi6_mean_max=float(psi6.max()))
     unit = None
     if res.force is not None:
         complete = res.force[res.force["complete"]]

@@ -8,6 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from tests.conftest import TINY as CONFTEST_TINY
+
 from analysis.io.contacts import (
     PAIR_COLUMNS,
     PAIR_TABLE_COLUMNS,
@@ -100,17 +102,7 @@ def test_hdf5_round_trip_keeps_tables_steps_and_times(tmp_path):
 
 
 # ---------------------------------------------------------------- a real run
-TINY = {
-    "name": "contacts-tiny",
-    "geometry": {"length_m": 0.1, "height_m": 0.04},
-    "grains": {"diameter_m": 0.005, "polydispersity": 0.1, "density_kg_m3": 1100.0},
-    "material": {"youngs_modulus_pa": 2.0e6, "poisson_ratio": 0.3, "restitution": 0.5,
-                 "friction_deg": 26.6, "wall_friction_deg": 10.0},
-    "bulldozer": {"amplitude_m": 0.005, "period_s": 0.5, "cycles": 1},
-    "model": {"kind": "inplane", "seed": 3},
-    "numerics": {"settle_s": 0.15},
-    "output": {"contacts": True},
-}
+TINY = {**copy.deepcopy(CONFTEST_TINY), "name": "contacts-tiny", "output": {"contacts": True}}
 
 
 @pytest.mark.parametrize("on", [True, False])

@@ -2,11 +2,11 @@
 and a real tiny LIGGGHTS run (overburden, symmetry at rest)."""
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
 import pytest
+from scipy.constants import g as GRAVITY
 
 from analysis.physics.stress import (
     FIELDS,
@@ -180,39 +180,25 @@ def test_missing_column_is_named():
 
 
 # ---------------------------------------------------------------- a real run
-PILE = {
-    "name": "stress-pile",
-    "geometry": {"length_m": 0.16, "height_m": 0.05},
-    "grains": {"diameter_m": 0.004, "polydispersity": 0.1, "density_kg_m3": 1100.0},
-    "material": {"youngs_modulus_pa": 5.0e6, "poisson_ratio": 0.3, "restitution": 0.5,
-                 "friction_deg": 26.6, "wall_friction_deg": 10.0},
-    "bulldozer": {"amplitude_m": 0.004, "period_s": 0.5, "cycles": 1},
-    "model": {"kind": "inplane", "seed": 3},
-    "numerics": {"settle_s": 0.25},
-    "output": {"contacts": True},
-}
-
-
 @pytest.fixture(scope="module")
-def settled_frame(tmp_path_factory):
-    """Grains and contacts of frame 0 (the settled pile, the wall at rest) of a tiny run."""
-    from analysis.io.dumps import iter_frames
+def settled_frame(contact_run):
+    """Grains and contacts of frame 0 (the settled pile, the wall at rest) of the shared run
+    with contacts (conftest's CONTACT_PILE)."""
+    import json
+
     from analysis.io.contacts import read_contact_dump
+    from analysis.io.dumps import iter_frames
     from liggghts_driver.derived import derive
-    from liggghts_driver.runner import run_scene
     from liggghts_driver.scene import scene_from_dict
 
-    scene = scene_from_dict(copy.deepcopy(PILE))
-    out = tmp_path_factory.mktemp("stress-run")
-    manifest = run_scene(scene, out)
-    assert manifest["status"] == "done", manifest
+    scene = scene_from_dict(json.loads((contact_run / "scene.json").read_text()))
     d = derive(scene)
-    frame = next(iter_frames(out / "strobe.dump"))
+    frame = next(iter_frames(contact_run / "strobe.dump"))
     r = frame.columns["radius"]
     grains = {"x": frame.columns["x"], "z": frame.columns["z"], "vx": frame.columns["vx"], "vz": frame.columns["vz"],
               "mass": scene.grains.density_kg_m3 * math.pi * r**2 * d.thickness_m}
-    pairs = read_contact_dump(out / "contacts.dump", "pair")[frame.step]
-    walls = read_contact_dump(out / "wall_contacts.dump", "wall")[frame.step]
+    pairs = read_contact_dump(contact_run / "contacts.dump", "pair")[frame.step]
+    walls = read_contact_dump(contact_run / "wall_contacts.dump", "wall")[frame.step]
     return scene, d, grains, pairs, walls
 
 
@@ -230,7 +216,7 @@ def test_vertical_stress_of_a_settled_pile_is_its_overburden(settled_frame):
     rho_bulk = out["density_kg_m3"][np.ix_(interior, far)].mean()
     depth = surface - grid.z_m[interior]
     measured = out["sigma_zz"][np.ix_(interior, far)].mean(axis=1)
-    expected = rho_bulk * 9.81 * depth
+    expected = rho_bulk * GRAVITY * depth
     assert rho_bulk == pytest.approx(0.8 * scene.grains.density_kg_m3, rel=0.15)  # a random packing of disks
     np.testing.assert_allclose(measured, expected, rtol=0.15)
 
