@@ -25,7 +25,10 @@ class LogWatcher:
         self.loop_seconds = 0.0
         self.particle_steps = 0
         self.stage: str | None = None
-        self._stage_steps = 0
+        self.stage_steps = 0            # steps the current stage runs, from its marker
+        self.last_step: int | None = None  # the last thermo step of the current stage
+        self._stage_first: int | None = None
+        self._run_before = 0            # steps run (first to last thermo step) by earlier stages
         self._done_before = 0
         self.steps_per_cycle = steps_per_cycle
         # disable=None: a bar only on a terminal
@@ -39,9 +42,10 @@ class LogWatcher:
             values = dict(kv.split("=", 1) for kv in m.group(2).split())
             self.markers[stage] = {k: int(v) for k, v in values.items()}
             if "steps" in values:
-                self._done_before += self._stage_steps
-                self._stage_steps = int(values["steps"])
-                self.stage = stage
+                self._done_before += self.stage_steps
+                self._run_before += self._stage_run()
+                self.stage_steps = int(values["steps"])
+                self.stage, self.last_step, self._stage_first = stage, None, None
                 self.bar.set_description(stage)
             return
         if m := LOOP.match(line):
@@ -57,6 +61,8 @@ class LogWatcher:
         parts = line.split()
         if len(parts) == THERMO_COLUMNS and parts[0].isdigit() and parts[1].isdigit() and self.stage:
             step, atoms = int(parts[0]), int(parts[1])
+            self.last_step = step
+            self._stage_first = step if self._stage_first is None else self._stage_first
             self.min_atoms[self.stage] = min(atoms, self.min_atoms.get(self.stage, atoms))
             try:
                 overlap, ke = float(parts[6]), float(parts[2])
@@ -68,6 +74,17 @@ class LogWatcher:
             if self.stage == "cycles" and self.steps_per_cycle:
                 self.bar.set_postfix_str(f"cycle {step / self.steps_per_cycle:.2f}", refresh=False)
             self.bar.refresh()
+
+    @property
+    def steps_run(self) -> int:
+        """Steps between the first and the last thermo line of each stage, summed: what this
+        output shows LIGGGHTS to have run (a resumed stage starts at its checkpoint's step)."""
+        return self._run_before + self._stage_run()
+
+    def _stage_run(self) -> int:
+        if self.last_step is None or self._stage_first is None:
+            return 0
+        return self.last_step - self._stage_first
 
     def close(self) -> None:
         self.bar.close()

@@ -5,7 +5,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from ..progress import MARKER, THERMO_COLUMNS
+from ..progress import LogWatcher
 from ..runfolder import SCREEN_FILE
 
 
@@ -16,26 +16,17 @@ def run_progress(directory: str | Path, manifest: dict, now: float | None = None
     derived = manifest.get("derived") or {}
     spc = 2 * derived.get("steps_per_half_cycle", 0)
     cycle_steps = derived.get("cycle_steps", 0)
-    stage, stage_steps, stage_first, step, done_before = None, 0, None, None, 0
+    watcher = LogWatcher(enabled=False)
     try:
-        lines = (Path(directory) / SCREEN_FILE).read_text(errors="replace").splitlines()
+        with open(Path(directory) / SCREEN_FILE, errors="replace") as screen:
+            for line in screen:
+                watcher.feed(line)
     except OSError:
-        lines = []
-    for line in lines:
-        if m := MARKER.match(line):
-            values = dict(kv.split("=", 1) for kv in m.group(2).split())
-            if "steps" in values:
-                if stage_first is not None and step is not None:
-                    done_before += step - stage_first
-                stage, stage_steps, stage_first, step = m.group(1), int(values["steps"]), None, None
-            continue
-        parts = line.split()
-        if stage and len(parts) == THERMO_COLUMNS and parts[0].isdigit() and parts[1].isdigit():
-            step = int(parts[0])
-            stage_first = step if stage_first is None else stage_first
+        pass
+    watcher.close()
+    stage, stage_steps, step, done = watcher.stage, watcher.stage_steps, watcher.last_step, watcher.steps_run
     in_cycles = stage == "cycles" and step is not None
     cycles_done = step / spc if in_cycles and spc else 0.0
-    done = done_before + (step - stage_first if step is not None and stage_first is not None else 0)
     if in_cycles:
         left = cycle_steps - step
     else:
