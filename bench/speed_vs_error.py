@@ -1,18 +1,22 @@
-"""Speed against error: run the study runs/studies/speed-vs-error.toml (an ensemble of seeds per
-setting) and compare every setting with the most faithful one (its first [[runs]] entry).
+"""Speed against error: run a speed-against-error study (an ensemble of seeds per setting; its first
+[[runs]] entry is the reference) and compare every setting with the reference, from the study's
+result files (`runs/results/<study>/<run id>.json`) alone.
 
 For each observable the error of a setting is the difference of its ensemble mean from the
-reference's, with the standard error of that difference, both in units of the reference's
-run-to-run standard deviation; the cost is the median wall time per run, its ratio to the
-default in-plane model's, the particle-steps per second (LIGGGHTS' spheres) and the grain-steps
-per second (a cylinder of the `cylinders` model is several spheres). Prints the table (Markdown) and writes docs/figures/speed-vs-error.png.
+reference's, in units of the reference's run-to-run standard deviation, with the Student-t 95%
+interval of that difference (Welch's degrees of freedom) in the same unit; the cost is the median
+LIGGGHTS wall time per run and core-seconds per cycle, its ratio to the reference's, the
+particle-steps per second (LIGGGHTS' spheres) and the grain-steps per second (a cylinder of the
+`cylinders` model is several spheres). The observables are those of the steady window (the last
+half of the cycles, `analysis.reports.measurements.measure_run`). Prints the table (Markdown) and
+writes docs/figures/<study>.png.
 
-    .venv/bin/python bench/speed_vs_error.py [--workers 2]
+    .venv/bin/python bench/speed_vs_error.py --study runs/studies/speed-vs-error-1000.toml   # runs what is missing
+    .venv/bin/python bench/speed_vs_error.py --study runs/studies/speed-vs-error-1000.toml --no-run
 """
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
@@ -22,16 +26,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from scipy import stats  # noqa: E402
 
-from liggghts_driver.study import load_study, run_study  # noqa: E402
+from analysis.reports.records import measured_record  # noqa: E402
+from liggghts_driver.runfolder import hdf5_path  # noqa: E402
+from liggghts_driver.study import load_study, run_study, study_records, update_records  # noqa: E402
 
-STUDY = Path("runs/studies/speed-vs-error.toml")
-DEFAULT_SETTING = "kind=inplane"  # the cost ratios are to this setting
-OBSERVABLES = {  # metric column -> label
-    "metrics.P_max_N": "P max, last cycle (N)",
-    "metrics.beta_deg": "slope after the last cycle (deg)",
-    "metrics.mean_speed": "mean convection (m/cycle)",
-    "metrics.D_xx": "D_xx (m^2/cycle)",
+STUDY = Path("runs/studies/speed-vs-error-1000.toml")
+OBSERVABLES = {  # measured steady-window column -> label
+    "P_max_N_steady": "P max, steady (N)",
+    "beta_steady_deg": "steady slope (deg)",
+    "speed": "convection speed (m/cycle)",
+    "roll_flux": "roll flux (m^2/cycle)",
+    "D_xx": "D_xx (m^2/cycle)",
 }
 
 
@@ -40,44 +47,58 @@ def setting_label(overrides: dict) -> str:
     return ", ".join(f"{k}={v}" for k, v in rest.items()) or "base"
 
 
-def compare(df: pd.DataFrame) -> pd.DataFrame:
-    df = df[df["status"] == "done"].copy()
-    df["setting"] = [setting_label(json.loads(o)) for o in df["overrides"]]
-    order = list(dict.fromkeys(df["setting"]))
-    ref = df[df["setting"] == order[0]]
+def runs_table(study) -> pd.DataFrame:
+    """One row per recorded run: setting, cost and the steady-window observables."""
+    records, _ = study_records(study)
     rows = []
-    for name in order:
+    for run_id, rec in records.items():
+        cost = rec.get("cost") or {}
+        row = {"run_id": run_id, "setting": setting_label(rec["overrides"]), **cost,
+               "cycles": cost.get("cycles"),
+               "spheres_per_grain": (rec.get("derived") or {}).get("spheres_per_grain", 1)}
+        row.update({k: (np.nan if v is None else v) for k, v in (rec.get("measured") or {}).get("row", {}).items()
+                    if k in OBSERVABLES})
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    order = list(dict.fromkeys(setting_label(r.overrides) for r in study.runs))
+    df["setting"] = pd.Categorical(df["setting"], categories=order, ordered=True)
+    return df.sort_values(["setting", "run_id"])
+
+
+def welch(a: pd.Series, b: pd.Series) -> tuple[float, float]:
+    """Difference of means a - b and the half-width of its Student-t 95% interval (Welch)."""
+    a, b = a.dropna(), b.dropna()
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    se = math.sqrt(va + vb)
+    dof = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1)) if se > 0 else 1.0
+    return float(a.mean() - b.mean()), float(stats.t.ppf(0.975, dof) * se)
+
+
+def compare(df: pd.DataFrame) -> pd.DataFrame:
+    """Per setting: cost, and per observable the mean, the SD and the error against the reference
+    (the first setting) in the reference's SDs, with its t 95% half-width."""
+    settings = [s for s in df["setting"].cat.categories if (df["setting"] == s).any()]
+    ref = df[df["setting"] == settings[0]]
+    rows = []
+    for name in settings:
         g = df[df["setting"] == name]
-        spheres = g["spheres_per_grain"] if "spheres_per_grain" in g else 1
+        core_per_cycle = g["core_s"] / g["cycles"]
         row = {"setting": name, "runs": len(g), "wall_s": g["wall_s"].median(),
+               "core_s_per_cycle": core_per_cycle.median(),
                "particle_steps_per_s": g["particle_steps_per_s"].median(),
-               "grain_steps_per_s": (g["particle_steps_per_s"] / spheres).median()}
-        for col, label in OBSERVABLES.items():
+               "grain_steps_per_s": (g["particle_steps_per_s"] / g["spheres_per_grain"]).median()}
+        for col in OBSERVABLES:
             spread = ref[col].std(ddof=1)
-            diff = g[col].mean() - ref[col].mean()
-            se = math.sqrt(g[col].var(ddof=1) / len(g) + ref[col].var(ddof=1) / len(ref))
+            diff, half = welch(g[col], ref[col]) if len(g) > 1 and len(ref) > 1 else (np.nan, np.nan)
             row[col] = g[col].mean()
             row[col + ".sd"] = g[col].std(ddof=1)
             row[col + ".err"] = diff / spread
-            row[col + ".err_se"] = se / spread
+            row[col + ".err_ci"] = half / spread
         row["max_abs_err"] = max(abs(row[c + ".err"]) for c in OBSERVABLES)
         rows.append(row)
     out = pd.DataFrame(rows)
-    out["speedup"] = out["wall_s"].iloc[0] / out["wall_s"]
-    default = out.loc[out["setting"] == DEFAULT_SETTING, "wall_s"]
-    out["cost_vs_default"] = out["wall_s"] / default.iloc[0] if len(default) else float("nan")
+    out["cost_vs_ref"] = out["core_s_per_cycle"] / out["core_s_per_cycle"].iloc[0]
     return out
-
-
-def with_spheres_per_grain(df: pd.DataFrame, study) -> pd.DataFrame:
-    """The spheres of one grain of each run (1 for the sphere models), from its manifest."""
-    from liggghts_driver.runner import read_manifest
-
-    study_dir = study.directory()
-    df = df.copy()
-    df["spheres_per_grain"] = [((read_manifest(study_dir / rid) or {}).get("derived") or {}).get("spheres_per_grain", 1)
-                               for rid in df["run_id"]]
-    return df
 
 
 def figure(table: pd.DataFrame, path: Path) -> None:
@@ -85,43 +106,50 @@ def figure(table: pd.DataFrame, path: Path) -> None:
     for _, r in table.iterrows():
         errs = [abs(r[c + ".err"]) for c in OBSERVABLES]
         k = int(np.argmax(errs))
-        ax.errorbar(r["wall_s"], r["max_abs_err"], yerr=r[list(OBSERVABLES)[k] + ".err_se"], fmt="o", capsize=3)
-        ax.annotate(r["setting"], (r["wall_s"], r["max_abs_err"]), fontsize=7, xytext=(4, 4),
-                    textcoords="offset points")
+        ax.errorbar(r["core_s_per_cycle"], r["max_abs_err"], yerr=r[list(OBSERVABLES)[k] + ".err_ci"],
+                    fmt="o", capsize=3)
+        ax.annotate(f"{r['setting']} (n = {r['runs']})", (r["core_s_per_cycle"], r["max_abs_err"]),
+                    fontsize=7, xytext=(4, 4), textcoords="offset points")
     ax.set_xscale("log")
-    ax.set_xlim(table["wall_s"].min() / 1.5, table["wall_s"].max() * 4)
-    ax.set_xlabel("median wall time per run (s)")
-    ax.set_ylabel("largest |error| over the observables\n(reference run-to-run SDs)")
+    ax.set_xlim(table["core_s_per_cycle"].min() / 1.5, table["core_s_per_cycle"].max() * 4)
+    ax.set_xlabel("median core-seconds per cycle")
+    ax.set_ylabel("largest |error| over the observables\n(reference run-to-run SDs, t 95%)")
     ax.axhline(1, color="grey", lw=0.8, ls="--")
-    ax.set_title("speed against error (ensembles of 4 seeds)")
+    ax.set_title("speed against error (steady window)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
 
 
 def markdown(table: pd.DataFrame) -> str:
-    head = ("| setting | runs | wall s (median) | cost vs in-plane | particle-steps/s | grain-steps/s | speedup | "
-            + " | ".join(f"{label}: mean, error (SDs)" for label in OBSERVABLES.values()) + " |")
-    lines = [head, "|" + "---|" * (7 + len(OBSERVABLES))]
+    head = ("| setting | runs | wall s (median) | core-s per cycle | cost vs reference | particle-steps/s | "
+            + " | ".join(f"{label}: mean, error (SDs, t 95%)" for label in OBSERVABLES.values()) + " |")
+    lines = [head, "|" + "---|" * (6 + len(OBSERVABLES))]
     for _, r in table.iterrows():
-        cells = [r["setting"], str(r["runs"]), f"{r['wall_s']:.1f}", f"{r['cost_vs_default']:.2f}",
-                 f"{r['particle_steps_per_s']:.3g}", f"{r['grain_steps_per_s']:.3g}", f"{r['speedup']:.2f}"]
-        cells += [f"{r[c]:.3g}, {r[c + '.err']:+.2f} +/- {r[c + '.err_se']:.2f}" for c in OBSERVABLES]
+        cells = [str(r["setting"]), str(r["runs"]), f"{r['wall_s']:.0f}", f"{r['core_s_per_cycle']:.2f}",
+                 f"{r['cost_vs_ref']:.2f}", f"{r['particle_steps_per_s']:.3g}"]
+        cells += [f"{r[c]:.3g}, {r[c + '.err']:+.2f} +/- {r[c + '.err_ci']:.2f}" for c in OBSERVABLES]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
+def measure(folder: Path) -> dict:
+    return measured_record(hdf5_path(folder), figures=False)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--no-run", action="store_true", help="only tabulate the finished runs")
+    ap.add_argument("--study", type=Path, default=STUDY)
+    ap.add_argument("--no-run", action="store_true", help="only tabulate the recorded runs")
     args = ap.parse_args()
-    study = load_study(STUDY)
+    study = load_study(args.study)
     if not args.no_run:
         run_study(study)
-    from liggghts_driver.study import summary_table
-
-    table = compare(with_spheres_per_grain(summary_table(study), study))
-    figure(table, Path("docs/figures/speed-vs-error.png"))
+    update_records(study, measure=measure)
+    df = runs_table(study)
+    table = compare(df)
+    figure(table, Path("docs/figures") / f"{study.name}.png")
+    print(f"{study.name}: {len(df)} of {len(study.runs)} runs recorded")
     print(markdown(table))
 
 

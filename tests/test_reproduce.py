@@ -3,7 +3,9 @@ study's runs into ensembles, and a reduced reproduction run end to end (LIGGGHTS
 analysis, report)."""
 from __future__ import annotations
 
+import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -102,7 +104,7 @@ def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
     text = report.read_text()
     for section in ("1. Active and passive", "2. The slope", "3. Hardening", "4. The flow", "5. Open questions", "Cost"):
         assert f"## {section}" in text
-    assert "(10 runs measured, 0 missing)" in text
+    assert re.search(r"\(10 runs measured through their result files under `[^`]*results/reproduce-reduced/?`, 0 missing\)", text)
     figures = re.findall(r"!\[[^\]]*\]\((figures/reproduction/[^)]+)\)", text)
     assert sorted(Path(f).name for f in figures) == sorted(FIGURES)
     for f in figures:
@@ -123,10 +125,38 @@ def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
     assert "(n = 2)" in section1
     assert re.search(r"combined SD, p = [\d.e-]+ with n = \d", text)
 
-    # a second call runs nothing and rewrites the same report from the finished runs
+    # every finished run left a result file of standard JSON with its measurements, scene and cost
+    study = load_study(REDUCED)
+    results = tmp_path / "runs" / "results" / study.name
+    records = {p.stem: json.loads(p.read_text(), parse_constant=_no_constant) for p in results.glob("*.json")}
+    assert sorted(records) == sorted(r.id for r in study.runs)
+    for rec in records.values():
+        assert rec["status"] == "done" and rec["scene"]["bulldozer"]["cycles"] == rec["cost"]["cycles"]
+        assert rec["cost"]["core_s"] > 0 and rec["provenance"]["git_commit"] is not None
+        assert len(rec["measured"]["per_cycle"]["beta_deg"]) == rec["measured"]["row"]["n_cycles"] + 1
+        assert "path" not in rec["metrics"]
+    # the report's headline numbers, machine-readable, each ensemble with its n and t interval
+    summary = json.loads(report.with_suffix(".json").read_text(), parse_constant=_no_constant)
+    numbers = {n["key"]: n for n in summary["numbers"]}
+    phi_entry = numbers["base.phi_calibrated_deg"]
+    assert phi_entry["n"] == 2 and phi_entry["mean"] == pytest.approx(phi, abs=0.05)
+    assert phi_entry["ci95_half_width"] > 0
+    assert numbers["sweep.speed_exponent"]["dof"] >= 1 and summary["runs_measured"] == 10
+
+    # without the run folders, a second call runs nothing and rewrites the same report, figures
+    # included, from the result files alone
+    shutil.rmtree(tmp_path / "runs" / study.name)
+    for f in figures:
+        (report.parent / f).unlink()
     again = subprocess.run(cmd[:-2] + ["--no-run"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
     assert report.read_text() == text
+    for f in figures:
+        assert (report.parent / f).stat().st_size > 10_000
+
+
+def _no_constant(name):
+    raise ValueError(f"{name} is not standard JSON")
 
 
 def test_a_report_with_no_finished_run_says_so(tmp_path):

@@ -9,6 +9,7 @@ left out when they hold nothing for it; the summary at the top collects each sec
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ import pandas as pd
 from scipy import stats
 
 from analysis.io.atomic import atomic_path, write_text_atomic
+from analysis.io.store import jsonable
 from analysis.views import reproduction as rf
 from analysis.views.figures import push_pull_figure, tracks_figure
 from analysis.reports.measurements import local_exponents, passive_curve, power_law
@@ -47,20 +49,24 @@ class Measured:
     run_folders: str
     missing: list
     projections: dict = field(default_factory=dict)   # label -> (runs, particle-steps)
+    results: str = ""   # the folder of the result files the runs were read from
 
 
 def write_report(m: Measured, path: Path) -> None:
-    """Write the figures into <path's folder>/figures/<path's stem>/ and the Markdown at `path`,
-    each to a temporary name, then renamed."""
+    """Write the figures into <path's folder>/figures/<path's stem>/, the Markdown at `path` and
+    its headline numbers (each with its interval and n) at `path` with suffix .json, each to a
+    temporary name, then renamed."""
     if m.runs.empty:
         raise ValueError(f"study {m.study_name}: no finished run to report on ({len(m.missing)} missing)")
     path = Path(path)
     doc = Doc(m, path.parent / "figures" / path.stem, path.parent)
     ctx = Context.of(m)
     doc.h1(f"Reproduction of Evesque (2005) by simulation: study `{m.study_name}`")
+    source = f" through their result files under `{m.results}/`" if m.results else ""
     doc.p(f"Written by `embankment reproduce` from the study file `{m.study_file}` ({len(m.runs)} "
-          f"runs measured, {len(m.missing)} missing). Every figure and number below comes from "
-          "these runs. An ensemble is the runs of one setting differing only by seed, reported as "
+          f"runs measured{source}, {len(m.missing)} missing). Every figure and number below comes from "
+          f"these runs; the headline numbers are also in [{path.with_suffix('.json').name}]"
+          f"({path.with_suffix('.json').name}). An ensemble is the runs of one setting differing only by seed, reported as "
           "mean +/- the half-width of its Student-t 95% interval, with n, unless said otherwise. Forces are in units of "
           "rho_bulk g h0^2/2 times the layer thickness (rho_bulk and h0 measured per run and "
           "cycle). Each run is split into a transient and a steady window (its last half); steady "
@@ -157,6 +163,13 @@ def forces_section(doc: "Doc", ctx: Context) -> None:
           "foot of the wall that best separates the grains that moved more than a quarter of the "
           "stroke (`analysis.physics.surface.failure_angles`).")
     doc.caption(ctx.ref[(ctx.ref["initial_slope_deg"] == 0) & (ctx.ref["lid_kg"] == 0)])
+    for is_base, mat in ctx.materials.items():
+        g, tag = mat["runs"], "base" if is_base else "second_material"
+        doc.number(f"{tag}.phi_calibrated_deg", mat["phi_values"], "deg", setting=mat["setting"])
+        for col, name in (("calib_P_passive_rel", "P_passive_rel"), ("calib_P_active_rel", "P_active_rel"),
+                          ("alpha_push_first_deg", "alpha_push_first_deg"),
+                          ("alpha_pull_first_deg", "alpha_pull_first_deg")):
+            doc.number(f"{tag}.{name}", g[col], "rho g h0^2/2 L" if "rel" in name else "deg", setting=mat["setting"])
     base, t = ctx.base, ctx.theory
     if base and t:
         g = base["runs"]
@@ -198,6 +211,14 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
         parts.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start: {_pm(v)} deg "
                      f"({_against(v, beta_c, ctx.base['beta_cyclic_sd'])})")
     sd = ctx.base["beta_cyclic_sd"]
+    doc.number("base.beta_cyclic_deg", value=beta_c, sd=sd, unit="deg", note="Coulomb, at the calibrated phi")
+    for slope, g in starts.groupby("initial_slope_deg"):
+        v = g["beta_steady_deg"].dropna()
+        extra = {}
+        if len(v) > 1 and np.isfinite(sd):
+            c = compare_to_theory(v, beta_c, sd)
+            extra = {"minus_beta_cyclic_deg": c.difference, "p_value": c.p_value}
+        doc.number(f"base.beta_steady_deg.start_{slope:g}", v, "deg", **extra)
     unc = f" +/- {sd:.1f} (standard uncertainty from phi's)" if np.isfinite(sd) else ""
     doc.p(f"beta_cyclic carries the uncertainty of the calibrated phi{unc}; phi_w is taken as the "
           "contact wall friction, and moving it by 5 deg moves beta_cyclic by "
@@ -231,6 +252,7 @@ def hardening_section(doc: "Doc", ctx: Context) -> None:
                ["steady window", _pm(g["P_max_rel_steady"]),
                 f"{cyclic:.2f} (at beta_cyclic)" if cyclic else "no cyclic solution"]])
     ratio = (g["P_max_rel_steady"] / g["P_max_rel_first"]).dropna()
+    doc.number("base.hardening_ratio", ratio, "", coulomb=cyclic / t["P_passive"] if cyclic else None)
     doc.p("Table 1 of the paper predicts that the passive force grows as the slope reaches "
           "beta_cyclic while the bulk does not change: the hardening is a change of shape.")
     if cyclic:
@@ -280,6 +302,9 @@ def flow_section(doc: "Doc", ctx: Context) -> None:
           "horizontal flux, so `drift u` (the mean u over the cells) measures what is not steady "
           "(the pile compacting or creeping toward the far wall); the divergence ratio is 0 for an "
           "incompressible flow and about 0.7 for noise (`analysis.physics.convection.divergence_ratio`).")
+    for s, g in ctx.runs.groupby("setting", sort=False):
+        doc.number(f"roll_flux_m2_per_cycle[{s}]", g["roll_flux"], "m^2/cycle")
+        doc.number(f"counter_flux_m2_per_cycle[{s}]", g["counter_flux"], "m^2/cycle")
     g = ctx.runs
     doc.finding(f"Roll direction over all {len(g)} runs: down along the wall in {_negative(g['w_wall'])}, "
                 f"toward the wall along the surface in {_negative(g['u_surface'])}; the paper's roll "
@@ -326,9 +351,14 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
               "pile still creeps, so these strokes have not reached a steady roll in this many cycles "
               "and their speeds are upper bounds on the convection. The exponents below are given "
               "over all strokes and, where at least two remain, over the strokes with a steady roll.")
+    for a, g in sweep.groupby("amplitude_m"):
+        for q, unit in (("speed", "m/cycle"), ("roll_flux", "m^2/cycle"), ("D_xx", "m^2/cycle")):
+            doc.number(f"sweep.{q}[x0={a * 1e3:g} mm]", g[q], unit)
     answers = []
     for q, name in (("speed", "convection speed"), ("roll_flux", "roll flux")):
         fit = fits[q]
+        doc.number(f"sweep.{q}_exponent", value=fit["exponent"], se=fit["exponent_err"],
+                   dof=fit["points"] - 2, unit="", note="power law over all runs of the sweep")
         loc = local_exponents(sw["amplitude_m"], sw[q], sw[q + "_sem"])
         doc.p(f"{name.capitalize()}: a power law through all runs gives x0^{fit['exponent']:.2f} (SE "
               f"{fit['exponent_err']:.2f}, {fit['points'] - 2} dof); between neighbouring strokes the "
@@ -351,6 +381,8 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
     doc.p("The paper predicts an exponent of 2 at small strokes (the shear band does not move to "
           "first order in x0) and 1 at large ones. The roll flux is the largest value of the stream "
           "function, the grain area carried round the roll per cycle (the paper's j).")
+    doc.number("sweep.D_xx_vs_speed_exponent", value=d_fit["exponent"], se=d_fit["exponent_err"],
+               dof=d_fit["points"] - 2, unit="")
     doc.p(f"Diffusion: over the sweep's runs D_xx ~ speed^{d_fit['exponent']:.2f} (SE "
           f"{d_fit['exponent_err']:.2f}, {d_fit['points']} runs; D is the MSD slope of the "
           "displacements about the local mean flow, `analysis.physics.diffusion`). An exponent of 1 means a "
@@ -395,6 +427,8 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
     if len(a) < 2 or len(b) < 2:
         return
     test = stats.ttest_ind(b, a, equal_var=False)
+    doc.number("share_bulk.base", a, "")
+    doc.number("share_bulk.second_material", b, "", welch_t=float(test.statistic), p_value=float(test.pvalue))
     t = high["theory"]
     edge = 2 * high["phi"] + high["phi_w"]
     domain = (f"2 phi + phi_w = {edge:.0f} deg, " + ("outside the domain of the cyclic solution"
@@ -413,6 +447,7 @@ def cost_section(doc: "Doc", ctx: Context) -> None:
     runs = ctx.runs
     wall = pd.to_numeric(runs["wall_s"], errors="coerce")
     rate = pd.to_numeric(runs["particle_steps_per_s"], errors="coerce").median()
+    doc.number("cost.core_hours", value=float(wall.sum() / 3600), unit="core-h", n=len(runs))
     doc.p(f"Measured: {len(runs)} runs took {wall.sum() / 3600:.2f} core-hours of LIGGGHTS (median "
           f"{wall.median():.0f} s per run, {rate:.3g} particle-steps/s per core, while the machine "
           "ran other work too).")
@@ -507,7 +542,7 @@ class Doc:
     """Markdown lines, the summary's findings, and figures with their provenance."""
 
     def __init__(self, m: Measured, fig_dir: Path, doc_dir: Path):
-        self.m, self.fig_dir, self.lines, self.findings = m, fig_dir, [], []
+        self.m, self.fig_dir, self.lines, self.findings, self.numbers = m, fig_dir, [], [], []
         self.rel = os.path.relpath(fig_dir, doc_dir)
 
     def h1(self, text):
@@ -524,6 +559,34 @@ class Doc:
 
     def finding(self, text):
         self.findings.append(text)
+
+    def number(self, key: str, values=None, unit: str = "", *, value=None, sd=None, se=None, dof=None,
+               n=None, note=None, **extra):
+        """A headline number for the .json summary: from an ensemble's `values` (mean, Student-t
+        95% half-width, n), or a single `value` with its standard uncertainty `sd` or a fit's
+        standard error `se` with `dof` degrees of freedom (the 95% half-width from t)."""
+        entry = {"key": key, "unit": unit}
+        if values is not None:
+            v = pd.Series(values, dtype=float).dropna()
+            entry["n"] = len(v)
+            entry["mean"] = float(v.mean()) if len(v) else None
+            entry["ci95_half_width"] = t_interval(v).half_width if len(v) > 1 else None
+            entry["values"] = v.tolist()
+        else:
+            entry["value"] = value
+            if sd is not None:
+                entry["sd"] = sd
+            if se is not None:
+                entry["se"] = se
+                entry["dof"] = dof
+                entry["ci95_half_width"] = (float(stats.t.ppf(0.975, dof)) * se
+                                            if dof is not None and dof >= 1 and np.isfinite(se) else None)
+            if n is not None:
+                entry["n"] = n
+        if note:
+            entry["note"] = note
+        entry.update(extra)
+        self.numbers.append(entry)
 
     def table(self, header, rows):
         self.lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -567,3 +630,8 @@ class Doc:
         lines = self.lines[:i] + summary + self.lines[i + 1:]
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(path, "\n".join(lines).rstrip() + "\n")
+        summary = {"report": path.name, "study": self.m.study_name, "study_file": self.m.study_file,
+                   "results": self.m.results, "runs_measured": len(self.m.runs),
+                   "runs_missing": len(self.m.missing), "intervals": "Student-t 95%, n - 1 dof (ensembles)",
+                   "findings": self.findings, "numbers": self.numbers}
+        write_text_atomic(path.with_suffix(".json"), json.dumps(jsonable(summary), indent=1) + "\n")

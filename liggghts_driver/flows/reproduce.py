@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.reports.measurements import measure_run
+from analysis.reports.records import from_record, measured_record
 from analysis.reports.reproduction import Measured, write_report
 
 from ..derived import derive
-from ..runfolder import hdf5_path, read_manifest
-from ..study import DEFAULT_ROOT, Study, load_study, run_study
+from ..runfolder import hdf5_path
+from ..study import DEFAULT_ROOT, Study, load_study, results_dir, run_study, study_records, update_records
 from .postprocess import after_run
 from .steady import run_as_asked
 
@@ -99,20 +99,22 @@ def _model(scene) -> dict:
 
 
 def collect(study: Study, root=DEFAULT_ROOT):
-    """Measure every finished run of the study (`analysis.reports.measurements.measure_run`) into the
-    `analysis.reports.reproduction.Measured` the report is written from."""
+    """The `analysis.reports.reproduction.Measured` the report is written from, read from the
+    study's result files alone (`<root>/results/<study>/<run id>.json`). A finished run folder
+    whose record is missing or out of date is measured first
+    (`analysis.reports.records.measured_record`) and its record written, so the records grow
+    with the runs and the report can be rewritten where the run folders are gone."""
     table = roles(study)
-    study_dir = study.directory(root)
-    rows, per_cycle, analyses, missing = [], {}, {}, []
-    for r in table.itertuples():
-        folder = study_dir / r.run_id
-        manifest = read_manifest(folder) or {}
-        if manifest.get("status") != "done" or not hdf5_path(folder).is_file():
-            missing.append(r.run_id)
+    update_records(study, root, measure=lambda folder: measured_record(hdf5_path(folder)))
+    records, missing = study_records(study, root)
+    rows, per_cycle, analyses = [], {}, {}
+    for run_id, rec in records.items():
+        if "measured" not in rec:
+            missing.append(run_id)
             continue
-        row, cycles, res = measure_run(hdf5_path(folder))
-        rows.append({"run_id": r.run_id, **row})
-        per_cycle[r.run_id], analyses[r.run_id] = cycles, res
+        row, cycles, res = from_record(rec["measured"])
+        rows.append({"run_id": run_id, **row})
+        per_cycle[run_id], analyses[run_id] = cycles, res
     measured = table.merge(pd.DataFrame(rows), on="run_id", how="inner") if rows else table.iloc[:0]
     projections = {"This study": (len(table), float(table["particle_steps_estimate"].sum()))}
     for scale in SCALES:
@@ -122,7 +124,8 @@ def collect(study: Study, root=DEFAULT_ROOT):
             projections[f"The `{scale}` study (`{_display(path)}`)"] = (
                 len(other), float(other["particle_steps_estimate"].sum()))
     return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
-                    _display(study_dir), missing, projections)
+                    _display(study.directory(root)), missing, projections,
+                    results=_display(results_dir(study, root)))
 
 
 def _display(path: Path) -> str:

@@ -15,6 +15,7 @@ from ..runfolder import SETTLED_FILE, read_manifest
 from ..runner import scene_hash
 from .cluster import open_client
 from .spec import DEFAULT_ROOT, Study, StudyInterrupted, StudyRun
+from .results import update_records
 from .table import write_summary
 from .worker import execute_run, record_outcome, stop_runs
 
@@ -208,6 +209,8 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
                 run = in_flight.pop(fut)
                 status, reason = _outcome(fut, run, study_dir)
                 progress.finished(run, status, reason)
+                if status == "done":  # its result file now, should the study stop before the summary
+                    update_records(study, study_dir.parent, runs=[run])
                 schedule.finished(run, study_dir / run.id / SETTLED_FILE if status == "done" else None)
             submit()
             progress.refresh()

@@ -132,6 +132,8 @@ def load_study(path: str | Path) -> Study:
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not NAME_RE.match(name):
         problems.append((None, {}, "name", name, "must be 1-100 characters of letters, digits, '_', '-', '.'"))
+    elif name == "results":
+        problems.append((None, {}, "name", name, "is reserved: <root>/results/ holds the studies' result files"))
     base_path, base = None, None
     if not isinstance(data.get("base"), str):
         problems.append((None, {}, "base", data.get("base"), "is required: the base scene file, relative to the study file"))

@@ -8,6 +8,7 @@ import socket
 from pathlib import Path
 
 from ..runfolder import atomic_path, is_locked, read_manifest
+from .results import update_records
 from .running import run_progress
 from .spec import DEFAULT_ROOT, Study, flatten
 
@@ -60,8 +61,10 @@ def _is_number(v) -> bool:
 
 
 def write_summary(study: Study, root: str | Path = DEFAULT_ROOT):
-    """Write study.csv, study.parquet and study.h5 in the study folder; return the table."""
+    """Write study.csv, study.parquet and study.h5 in the study folder and the record of each
+    finished run under results/ (`results.update_records`); return the table."""
     df = summary_table(study, root)
+    update_records(study, root)
     study_dir = study.directory(root)
     study_dir.mkdir(parents=True, exist_ok=True)
     _atomic(study_dir / "study.csv", lambda p: df.to_csv(p, index=False))

@@ -1,0 +1,141 @@
+"""Results that accumulate: one small JSON file per finished run under `<root>/results/<study>/`.
+
+A record holds what a report needs from a run without its folder: the overrides, the scene, the
+derived numerics, the metrics, the cost and the provenance of the manifest, and whatever a flow
+adds under `measured` (the reproduction's per-run numbers and figure data). The files are meant
+to be committed (`runs/results/` is tracked, the run folders are not), so that a study can grow
+across machines and days and a report can be rewritten from them alone.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from ..runfolder import read_manifest, write_text_atomic
+from .spec import DEFAULT_ROOT, Study
+
+SCHEMA = "embankment.result/1"
+RESULTS_DIR = "results"
+# manifest entries a record keeps; the rest (file names, pids, the report's text) belong to the folder
+KEPT = ("status", "scene", "scene_sha256", "derived", "np", "host", "started", "ended", "wall_s",
+        "liggghts_version", "previous_attempts", "packing_source", "resumed_from_cycle",
+        "extended_from_cycle", "grains", "frames", "max_overlap_rel", "overlap_cycles", "warnings",
+        "particle_steps", "particle_steps_per_s", "liggghts_loop_s", "steady", "provenance", "metrics")
+
+
+def results_dir(study: Study, root: str | Path = DEFAULT_ROOT) -> Path:
+    return Path(root) / RESULTS_DIR / study.name
+
+
+def record_path(study: Study, run_id: str, root: str | Path = DEFAULT_ROOT) -> Path:
+    return results_dir(study, root) / f"{run_id}.json"
+
+
+def read_record(path: Path) -> dict | None:
+    try:
+        rec = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+    return rec if isinstance(rec, dict) and rec.get("schema") == SCHEMA else None
+
+
+def make_record(study: Study, run, manifest: dict) -> dict:
+    """The record of a finished run from its manifest (`run` a StudyRun)."""
+    kept = {k: manifest.get(k) for k in KEPT if k in manifest}
+    metrics = dict(kept.get("metrics") or {})
+    metrics.pop("path", None)  # where the HDF5 file was on the machine that ran it
+    kept["metrics"] = metrics
+    hdf5 = manifest.get("hdf5")
+    wall, np_ = manifest.get("wall_s"), manifest.get("np") or 1
+    return {"schema": SCHEMA, "study": study.name, "run_id": run.id, "overrides": run.overrides,
+            **kept,
+            "hdf5_sha256": (manifest.get("file_sha256") or {}).get(hdf5) if hdf5 else None,
+            "cost": {"wall_s": wall, "np": np_, "core_s": wall * np_ if wall is not None else None,
+                     "particle_steps_per_s": manifest.get("particle_steps_per_s"),
+                     "grains": manifest.get("grains"),
+                     "cycles": ((manifest.get("scene") or {}).get("bulldozer") or {}).get("cycles")}}
+
+
+def is_current(record: dict | None, manifest: dict) -> bool:
+    """True when the record was made from this manifest's run (an extended or re-run folder is not)."""
+    return bool(record) and record.get("ended") == manifest.get("ended") \
+        and record.get("scene_sha256") == manifest.get("scene_sha256")
+
+
+def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, runs=None) -> list[Path]:
+    """Write the record of every done run folder of the study (or of `runs`, StudyRuns of it)
+    whose record is missing or out of date; `measure(folder) -> dict` adds a flow's numbers under `measured` (a record without them
+    is rewritten when `measure` is given). Return the paths written."""
+    written = []
+    for run in study.runs if runs is None else runs:
+        folder = study.directory(root) / run.id
+        manifest = read_manifest(folder)
+        if not manifest or manifest.get("status") != "done":
+            continue
+        path = record_path(study, run.id, root)
+        old = read_record(path)
+        if is_current(old, manifest) and (measure is None or "measured" in old):
+            continue
+        rec = make_record(study, run, manifest)
+        if measure is not None:
+            rec["measured"] = measure(folder)
+        elif is_current(old, manifest) and "measured" in old:
+            rec["measured"] = old["measured"]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, record_text(rec))
+        written.append(path)
+    return written
+
+
+def record_text(rec: dict) -> str:
+    """Standard JSON with one top-level entry per line, each compact: small, and a diff names the
+    entries that changed."""
+    lines = [f"{json.dumps(k)}: {json.dumps(v, separators=(',', ':'), allow_nan=False)}"
+             for k, v in strict_json(rec).items()]
+    return "{\n" + ",\n".join(lines) + "\n}\n"
+
+
+def strict_json(value):
+    """The value with NaN and infinities as null, so that the file is standard JSON."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
+
+
+def study_records(study: Study, root: str | Path = DEFAULT_ROOT) -> tuple[dict[str, dict], list[str]]:
+    """The records of the study's runs found under results/ (run id -> record), and the ids of the
+    runs without one. Records of runs the study no longer has are ignored."""
+    found, missing = {}, []
+    for run in study.runs:
+        rec = read_record(record_path(study, run.id, root))
+        if rec is not None and rec.get("status") == "done":
+            found[run.id] = rec
+        else:
+            missing.append(run.id)
+    return found, missing
+
+
+def records_table(study: Study, root: str | Path = DEFAULT_ROOT):
+    """One row per recorded run: run_id, the overrides as columns (dotted keys) and as JSON,
+    wall_s, np, core_s, particle_steps_per_s, grains, cycles and `metrics.<name>` columns; from
+    the result files alone."""
+    import pandas as pd
+
+    from .spec import flatten
+
+    records, _ = study_records(study, root)
+    keys = list(dict.fromkeys(k for r in study.runs for k in r.overrides))
+    rows = []
+    for run_id, rec in records.items():
+        row = {"run_id": run_id, "status": rec.get("status"),
+               **{k: rec["overrides"].get(k) for k in keys}, "overrides": json.dumps(rec["overrides"]),
+               **(rec.get("cost") or {})}
+        row.update({f"metrics.{k}": v for k, v in flatten(rec.get("metrics") or {}).items()
+                    if not isinstance(v, (list, dict))})
+        rows.append(row)
+    return pd.DataFrame(rows)

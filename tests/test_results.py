@@ -1,0 +1,128 @@
+"""Result files that accumulate: the record of each finished run under <root>/results/<study>/,
+kept up to date with its run folder and read back without it; the reproduction's measurements
+and figure data through JSON and back."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.physics.convection import MeanField
+from analysis.reports.records import figure_data, figure_record
+from liggghts_driver.runfolder import write_manifest
+from liggghts_driver.study import StudyError, load_study, records_table, study_records, update_records
+from liggghts_driver.study.results import record_path, strict_json
+from tests.test_study import write_scene, write_study
+
+
+@pytest.fixture
+def study(tmp_path, tiny_dict):
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    return load_study(write_study(tmp_path / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.004, 0.005]}))
+
+
+def _finish(folder, ended, metrics=None, **extra):
+    folder.mkdir(parents=True, exist_ok=True)
+    write_manifest(folder, {"status": "done", "scene": {"bulldozer": {"cycles": 3}}, "scene_sha256": "abc",
+                            "ended": ended, "wall_s": 12.5, "np": 2, "grains": 150,
+                            "particle_steps_per_s": 1e6, "provenance": {"git_commit": "f00"},
+                            "hdf5": "run.h5", "file_sha256": {"run.h5": "beef"}, "screen_pid": 42,
+                            "metrics": {"path": "/somewhere/run.h5", "beta_deg": 7.5, "D_xx": float("nan"),
+                                        **(metrics or {})}, **extra})
+
+
+def test_finished_runs_get_a_record_of_standard_json_and_the_others_none(study, tmp_path):
+    root = tmp_path / "runs"
+    done, failed, _ = (study.directory(root) / r.id for r in study.runs)
+    _finish(done, "2026-12-16T10:00:00+00:00")
+    failed.mkdir(parents=True)
+    write_manifest(failed, {"status": "failed", "reason": "ERROR: lost atoms"})
+    written = update_records(study, root)
+    assert written == [record_path(study, study.runs[0].id, root)]
+    assert written[0].parent == root / "results" / study.name
+    rec = json.loads(written[0].read_text(), parse_constant=lambda c: pytest.fail(f"{c} in the file"))
+    assert rec["overrides"] == {"bulldozer.amplitude_m": 0.003}
+    assert rec["cost"] == {"wall_s": 12.5, "np": 2, "core_s": 25.0, "particle_steps_per_s": 1e6,
+                           "grains": 150, "cycles": 3}
+    assert rec["metrics"] == {"beta_deg": 7.5, "D_xx": None}  # no machine path, NaN as null
+    assert rec["hdf5_sha256"] == "beef" and rec["provenance"] == {"git_commit": "f00"}
+    assert "screen_pid" not in rec
+    records, missing = study_records(study, root)
+    assert list(records) == [study.runs[0].id] and missing == [r.id for r in study.runs[1:]]
+
+
+def test_a_record_is_rewritten_only_when_its_run_changed_and_keeps_what_a_flow_measured(study, tmp_path):
+    root = tmp_path / "runs"
+    folder = study.directory(root) / study.runs[0].id
+    _finish(folder, "2026-12-16T10:00:00+00:00")
+    calls = []
+
+    def measure(f):
+        calls.append(f)
+        return {"row": {"n_cycles": 3}}
+
+    assert len(update_records(study, root, measure=measure)) == 1
+    assert update_records(study, root, measure=measure) == [] and len(calls) == 1
+    assert update_records(study, root) == []  # a record with measurements is current without measure
+    # the run was extended: ended moves on, the record follows
+    _finish(folder, "2026-12-16T11:00:00+00:00", metrics={"beta_deg": 9.0})
+    update_records(study, root)
+    rec = study_records(study, root)[0][study.runs[0].id]
+    assert rec["metrics"]["beta_deg"] == 9.0 and "measured" not in rec
+    update_records(study, root, measure=measure)
+    assert len(calls) == 2
+
+
+def test_the_table_of_records_needs_no_run_folder(study, tmp_path):
+    root = tmp_path / "runs"
+    for k, r in enumerate(study.runs[:2]):
+        _finish(study.directory(root) / r.id, f"2026-12-16T1{k}:00:00+00:00", metrics={"beta_deg": 5.0 + k})
+    update_records(study, root)
+    import shutil
+    shutil.rmtree(study.directory(root))
+    table = records_table(study, root)
+    assert list(table["run_id"]) == [r.id for r in study.runs[:2]]
+    assert list(table["bulldozer.amplitude_m"]) == [0.003, 0.004]
+    assert list(table["metrics.beta_deg"]) == [5.0, 6.0] and list(table["core_s"]) == [25.0, 25.0]
+
+
+def test_strict_json_turns_non_finite_numbers_into_null():
+    assert strict_json({"a": [1.0, float("inf"), {"b": float("nan")}], "c": "x"}) == {"a": [1.0, None, {"b": None}], "c": "x"}
+
+
+def test_a_study_may_not_be_named_results(tmp_path, tiny_dict):
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    path = write_study(tmp_path / "s.toml")
+    path.write_text('name = "results"\n' + path.read_text())
+    with pytest.raises(StudyError, match="name = 'results': is reserved"):
+        load_study(path)
+
+
+def _field(nx, nz, rng):
+    edges_x, edges_z = np.linspace(0, 0.1, nx + 1), np.linspace(0, 0.05, nz + 1)
+    u, w = rng.normal(size=(nx, nz)) * 1e-4, rng.normal(size=(nx, nz)) * 1e-4
+    u[0, 0] = np.nan
+    return MeanField(edges_x, edges_z, u, w, np.abs(u) / 10, np.abs(w) / 10, rng.integers(0, 50, (nx, nz)).astype(float))
+
+
+def test_figure_data_goes_through_json_and_back_to_1_um():
+    rng = np.random.default_rng(3)
+    positions = rng.uniform(0, 0.1, (40, 3))
+    tracks = pd.DataFrame({"frame": [0, 1], "cycle": [0, 0], "phase_rad": [0.0, np.pi], "grain": [4, 4],
+                           "x_m": [0.01, 0.0123456789], "y_m": [0.0, 0.0], "z_m": [0.02, 0.021]})
+
+    class Res:
+        pass
+
+    res = Res()
+    res.positions_last, res.radius, res.wall_x = positions, rng.uniform(0.0015, 0.0027, 40), np.array([0.0, 0.004])
+    res.field, res.push, res.pull, res.tracks = _field(6, 4, rng), _field(6, 4, rng), None, tracks
+    back = figure_data(json.loads(json.dumps(figure_record(res))))
+    np.testing.assert_allclose(back.positions_last[:, [0, 2]], positions[:, [0, 2]], atol=5e-7)
+    assert back.wall_x[-1] == 0.004 and back.pull is None
+    np.testing.assert_allclose(back.field.u, res.field.u, atol=5e-10, equal_nan=True)
+    assert np.isnan(back.field.u[0, 0]) and back.field.x_edges.tolist() == pytest.approx(res.field.x_edges.tolist())
+    np.testing.assert_allclose(back.push.count, res.push.count)
+    assert back.tracks["x_m"].tolist() == pytest.approx([0.01, 0.012346], abs=1e-9)
