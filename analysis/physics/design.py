@@ -1,0 +1,84 @@
+"""Design of a simulation campaign from measured spreads: how many runs separate two answers.
+
+Every function takes the run-to-run spread a study has measured and returns the runs needed for a
+two-sided test at level `alpha` to tell the alternatives apart with probability `power`:
+
+- `runs_for_difference`: an ensemble mean against a theory value (one-sample t) or two ensembles
+  against each other (two-sample t, equal sizes), through statsmodels' power classes;
+- `exponent_power` and `runs_for_exponent`: the exponent of a power law y ~ x^b fitted by least
+  squares to log y against log x with the same number of runs at each x, where the per-run scatter
+  of log y is `sd_log`; the t statistic of the slope follows a noncentral t (scipy).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+from statsmodels.stats.power import TTestIndPower, TTestPower
+
+from analysis.errors import InvalidParameter
+
+MAX_RUNS = 10_000
+
+
+def _positive(name, value):
+    if not (np.isfinite(value) and value > 0):
+        raise InvalidParameter(name, value, "must be a finite number > 0")
+
+
+def runs_for_difference(sd: float, delta: float, *, two_sample: bool = False, alpha: float = 0.05,
+                        power: float = 0.8) -> int:
+    """Runs per ensemble for a two-sided t-test at `alpha` to detect a difference of means `delta`
+    (same unit as `sd`, the run-to-run SD) with probability `power`; at least 2."""
+    _positive("sd", sd)
+    _positive("delta", delta)
+    effect = abs(delta) / sd
+    solver = TTestIndPower() if two_sample else TTestPower()
+    n = solver.solve_power(effect_size=effect, alpha=alpha, power=power, alternative="two-sided")
+    return max(2, math.ceil(float(np.squeeze(n)) - 1e-9))
+
+
+def exponent_power(sd_log: float, x, runs_per_x: int, delta: float, alpha: float = 0.05) -> float:
+    """Power of the two-sided t-test that tells an exponent b0 from b0 + delta, for a least-squares
+    fit of log y on log x over `runs_per_x` runs at each value of `x` (> 0), per-run scatter
+    `sd_log` of log y (natural log)."""
+    _positive("sd_log", sd_log)
+    _positive("delta", delta)
+    logx = np.log(np.asarray(x, dtype=float))
+    if logx.size < 2 or not np.isfinite(logx).all() or np.ptp(logx) == 0:
+        raise InvalidParameter("x", list(np.asarray(x)), "needs at least two distinct values > 0")
+    if runs_per_x < 1:
+        raise InvalidParameter("runs_per_x", runs_per_x, "must be at least 1")
+    xs = np.repeat(logx, runs_per_x)
+    dof = xs.size - 2
+    if dof < 1:
+        return 0.0
+    se = sd_log / math.sqrt(float(np.sum((xs - xs.mean()) ** 2)))
+    crit = stats.t.ppf(1 - alpha / 2, dof)
+    nc = abs(delta) / se
+    return float(stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc))
+
+
+def runs_for_exponent(sd_log: float, x, delta: float, *, alpha: float = 0.05, power: float = 0.8) -> int:
+    """The fewest runs per value of `x` for which `exponent_power` reaches `power`."""
+    for n in range(1, MAX_RUNS + 1):
+        if exponent_power(sd_log, x, n, delta, alpha) >= power:
+            return n
+    raise InvalidParameter("delta", delta, f"cannot be resolved with at most {MAX_RUNS} runs per stroke at "
+                           f"sd_log = {sd_log:g}")
+
+
+def pooled_sd(groups) -> tuple[float, int]:
+    """The pooled within-group standard deviation of several ensembles (iterables of numbers;
+    NaN dropped, groups of fewer than 2 ignored) and its degrees of freedom."""
+    ss, dof = 0.0, 0
+    for g in groups:
+        v = np.asarray(list(g), dtype=float)
+        v = v[np.isfinite(v)]
+        if v.size >= 2:
+            ss += float(np.sum((v - v.mean()) ** 2))
+            dof += v.size - 1
+    if dof == 0:
+        return float("nan"), 0
+    return math.sqrt(ss / dof), dof

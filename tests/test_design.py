@@ -1,0 +1,54 @@
+"""The campaign's power calculations against cases with known answers."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from analysis.errors import InvalidParameter
+from analysis.physics.design import exponent_power, pooled_sd, runs_for_difference, runs_for_exponent
+
+
+def test_a_one_sample_test_of_one_sd_needs_ten_runs_and_two_ensembles_seventeen_each():
+    # the textbook values for alpha = 0.05 two-sided, power 0.8, effect size 1 (d = delta / sd)
+    assert runs_for_difference(2.0, 2.0) == 10
+    assert runs_for_difference(2.0, 2.0, two_sample=True) == 17
+    assert runs_for_difference(1.0, 10.0) == 2      # never fewer than two: no interval from one run
+    assert runs_for_difference(1.0, 0.5) > runs_for_difference(1.0, 1.0)
+
+
+def test_the_exponent_power_matches_a_simulated_fit():
+    rng = np.random.default_rng(7)
+    x = np.array([0.005, 0.01, 0.015, 0.02])
+    sd_log, n, delta = 0.4, 3, 1.0
+    p = exponent_power(sd_log, x, n, delta)
+    xs = np.log(np.repeat(x, n))
+    rejected = 0
+    trials = 4000
+    for _ in range(trials):   # the truth is b = 1 + delta; test b = 1
+        y = (1 + delta) * xs + rng.normal(0, sd_log, xs.size)
+        fit = stats.linregress(xs, y)
+        t = (fit.slope - 1) / fit.stderr
+        rejected += abs(t) > stats.t.ppf(0.975, xs.size - 2)
+    assert rejected / trials == pytest.approx(p, abs=0.03)
+
+
+def test_more_scatter_needs_more_runs_and_a_wider_range_fewer():
+    x = [0.005, 0.01, 0.015, 0.02]
+    assert runs_for_exponent(0.8, x, 1.0) > runs_for_exponent(0.4, x, 1.0)
+    assert runs_for_exponent(0.4, [0.005, 0.04], 1.0) < runs_for_exponent(0.4, [0.005, 0.01], 1.0)
+    n = runs_for_exponent(0.4, x, 1.0)
+    assert exponent_power(0.4, x, n, 1.0) >= 0.8 > exponent_power(0.4, x, n - 1, 1.0)
+
+
+def test_pooled_sd_weights_ensembles_by_their_degrees_of_freedom():
+    sd, dof = pooled_sd([[1.0, 3.0], [10.0, 10.0, 13.0], [5.0], [np.nan, 2.0, 4.0]])
+    ss = 2.0 + 6.0 + 2.0
+    assert dof == 1 + 2 + 1 and sd == pytest.approx(np.sqrt(ss / 4))
+
+
+def test_bad_spreads_are_refused_by_name():
+    with pytest.raises(InvalidParameter, match="sd = 0"):
+        runs_for_difference(0, 1)
+    with pytest.raises(InvalidParameter, match="two distinct values"):
+        exponent_power(0.3, [0.01, 0.01], 3, 1.0)
