@@ -89,6 +89,7 @@ class Derived:
     rough_floor_x_m: tuple[float, float] | None  # centres of the first and last fixed floor grain
     rough_floor_count: int  # fixed floor grains, of diameter D, at most D apart, centred at z = D/2
     rough_face_count: int  # grains of diameter D carried by the wall, centred at x = -D/2 (at rest)
+    initial_surface_wall_m: float  # height of the initial free surface at the wall (`initial_surface`)
     wall_mesh_x_m: float  # the mesh plane at rest: 0, or behind the rough face's grains
     wall_bottom_m: float  # the wall's lower edge (its mesh and rough face): 0, or above a rough floor
     youngs_modulus_pa: float  # as given, or the softest within the overlap budget
@@ -185,7 +186,8 @@ def derive(scene) -> Derived:
     settle_steps = math.ceil(num.settle_s / dt)
 
     s = d_max * LATTICE_SLACK
-    top_surface = g.height_m + max(0.0, g.length_m * math.tan(math.radians(g.initial_slope_deg)))
+    surface_wall, t = initial_surface(g)
+    top_surface = surface_wall + max(0.0, g.length_m * t)
     fill_h = FILL_FACTOR * top_surface + 2 * s
     nx = int((g.length_m - s) // s)
     mean_area = mean_disk_area(gr)
@@ -201,10 +203,9 @@ def derive(scene) -> Derived:
     if g.rough_floor:
         fill_top += D  # the fill starts on top of the fixed floor row
     small_count = round(gr.small_fraction * fill_count)
-    # pile area under h0 + x tan(beta), cut at the floor
-    t = math.tan(math.radians(g.initial_slope_deg))
-    x_end = g.length_m if t >= 0 else min(g.length_m, g.height_m / -t)
-    area = g.height_m * x_end + 0.5 * t * x_end**2
+    # pile area under the initial surface, cut at the floor
+    x_end = g.length_m if t >= 0 else min(g.length_m, surface_wall / -t)
+    area = surface_wall * x_end + 0.5 * t * x_end**2
     n_est = int(RANDOM_AREA_FRACTION * area / mean_area)
 
     if scene.model.kind == "plates":
@@ -270,10 +271,20 @@ def derive(scene) -> Derived:
         fill=fill, fill_count=fill_count, fill_top_m=fill_top, small_count=small_count,
         rough_floor_x_m=floor_x, rough_floor_count=n_floor,
         rough_face_count=int((top - d_max - wall_bottom) // D) if b.rough_face else 0,
+        initial_surface_wall_m=surface_wall,
         wall_mesh_x_m=-ROUGH_MESH_GAP * D if b.rough_face else 0.0, wall_bottom_m=wall_bottom,
         youngs_modulus_pa=E, youngs_modulus_source="scene" if mat.youngs_modulus_pa is not None else "overlap budget",
         predicted_max_overlap_m=predicted_overlap(scene, E), predicted_max_overlap_rel=predicted_overlap(scene, E) / D,
     )
+
+
+def initial_surface(geometry) -> tuple[float, float]:
+    """The initial free surface z = h_wall + x tan(beta): (h_wall in m, tan beta). It passes
+    through height_m at the wall, or at x = length_m / 2 with `initial_slope_pivot = "middle"`
+    (then it holds the grains of the flat pile of height_m)."""
+    t = math.tan(math.radians(geometry.initial_slope_deg))
+    pivot = geometry.length_m / 2 if geometry.initial_slope_pivot == "middle" else 0.0
+    return geometry.height_m - pivot * t, t
 
 
 def inertial_number(scene) -> float:
@@ -309,7 +320,8 @@ def largest_contact_force(scene) -> float:
     """
     g, gr, mat = scene.geometry, scene.grains, scene.material
     L = gr.length_m if gr.length_m is not None else gr.diameter_m
-    depth = g.height_m + max(0.0, g.length_m * math.tan(math.radians(g.initial_slope_deg)))
+    surface_wall, t = initial_surface(g)
+    depth = surface_wall + max(0.0, g.length_m * t)
     sigma_v = RANDOM_AREA_FRACTION * gr.density_kg_m3 * GRAVITY_M_S2 * depth
     if scene.lid is not None:
         sigma_v += scene.lid.mass_kg * GRAVITY_M_S2 / (g.length_m * L)

@@ -21,6 +21,7 @@ MODEL_KINDS = ("inplane", "plates", "cylinders")
 WAVEFORMS = ("cosine", "triangle")
 DUMP_FORMATS = ("text", "binary")
 FILLS = ("lattice", "random")
+SLOPE_PIVOTS = ("wall", "middle")
 DUMP_COLUMNS = ("id", "type", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz",
                 "omegax", "omegay", "omegaz", "radius", "mass")
 REQUIRED_COLUMNS = ("id", "type", "x", "y", "z", "radius")
@@ -61,6 +62,10 @@ class Geometry:
     initial_slope_deg: float = spec(_rule(lambda v: -30 <= v <= 45, "must lie within [-30, 45] degrees"), 0.0,
                                     doc="slope beta of the initial free surface, rising away from the wall "
                                         "(e.g. the theory's beta_cyclic, to skip transient cycles)")
+    initial_slope_pivot: str = spec(_rule(lambda v: v in SLOPE_PIVOTS, f"must be one of {', '.join(SLOPE_PIVOTS)}"),
+                                    "wall", doc="where the sloped initial surface passes through height_m: at the "
+                                                "wall, or at the middle of the pile (x = length_m / 2: the grains of "
+                                                "the flat pile of that height, for starts compared at equal mass)")
     rough_floor: bool = spec(None, False,
                              doc="a row of grains of diameter D fixed on the floor (not integrated), at most D apart, from "
                                  "under the wall at rest to the far wall; the wall passes over it; inplane and plates only")
@@ -386,6 +391,11 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
                          "(beyond it the wall shakes the pile instead of bulldozing it)"))
     if scene.numerics.np > 1 and scene.numerics.np > d.n_grains_estimate // 50:
         problems.append(("[numerics] np", scene.numerics.np, "must leave at least 50 grains per process"))
+    if g.initial_slope_pivot == "middle" and d.initial_surface_wall_m < 4 * d_max:
+        problems.append(("[geometry] initial_slope_pivot", g.initial_slope_pivot,
+                         f"puts the initial surface at {d.initial_surface_wall_m:.3g} m at the wall with "
+                         f"initial_slope_deg = {g.initial_slope_deg:g}: it must stay at least 4 grain diameters "
+                         f"({4 * d_max:g} m) above the floor (a smaller slope, a shorter pile or the pivot at the wall)"))
     if scene.lid is not None and g.initial_slope_deg != 0:
         problems.append(("[geometry] initial_slope_deg", g.initial_slope_deg,
                          "must be 0 with a lid: the lid is laid flat on the pile"))
