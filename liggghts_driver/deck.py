@@ -11,7 +11,7 @@ from . import checkpoints as ck
 from . import derived as dv
 from .derived import Derived, cylinder_layout, derive, next_prime
 from .errors import InvalidInput
-from .runfolder import (CONTACTS_FILE, FACE_FILE, FILL_FILE, FLOOR_FILE, FORCE_FILE, PACKING_FILE, SETTLED_FILE,
+from .runfolder import (BODIES_FILE, CONTACTS_FILE, FACE_FILE, FILL_FILE, FLOOR_FILE, FORCE_FILE, PACKING_FILE, SETTLED_FILE,
                         WALL_CONTACTS_FILE, WALL_STL, force_columns, strobe_file)
 from .scene import Scene
 
@@ -32,11 +32,11 @@ def _environment() -> jinja2.Environment:
                               trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
 
 
-def _pair_matrix(values: dict[tuple[int, int], float], default: float) -> list[list[str]]:
+def _pair_matrix(values: dict[tuple[int, int], float], default: float, n_types: int = dv.N_TYPES) -> list[list[str]]:
     rows = []
-    for i in range(1, dv.N_TYPES + 1):
+    for i in range(1, n_types + 1):
         row = []
-        for j in range(1, dv.N_TYPES + 1):
+        for j in range(1, n_types + 1):
             v = values.get((i, j), values.get((j, i), default))
             row.append(f"{v:.10g}")
         rows.append(row)
@@ -88,25 +88,31 @@ def _dump_format(columns: list[str]) -> str:
 
 
 def cylinders_context(scene: Scene, d: Derived) -> dict:
-    """The multisphere templates (one per diameter class), their seeds and the insertion region."""
+    """The multisphere templates (one per diameter class, and as many again for turned grains),
+    their seeds and the insertion region."""
     lay = cylinder_layout(scene)
     L = lay["length_m"]
     seed = d.seeds[1]
     sizes = []
-    total = sum(s["number_fraction"] * s["mass_kg"] for s in lay["sizes"])
-    for s in lay["sizes"]:
+    templates = lay["sizes"] + lay["turned"]
+    total = sum(s["number_fraction"] * s["mass_kg"] for s in templates)
+    for s in templates:
         seed = next_prime(seed + 1)
         # LIGGGHTS takes mass fractions: these give the classes' number fractions
         sizes.append({**s, "seed": seed, "mass_fraction": s["number_fraction"] * s["mass_kg"] / total,
-                      "inertia": [f"{v:.10g}" for v in s["inertia"]]})
+                      "inertia": [f"{v:.10g}" for v in s["inertia"]],
+                      "atom_type": dv.TYPE_TURNED if s["turned"] else dv.TYPE_GRAIN})
     dist_seed = next_prime(seed + 1)
     insert_seed = next_prime(dist_seed + 1)
     margin = 0.6 * d.diameter_max_m
-    half_y = 0.5 * (d.plate_y_m - L / 2)  # centres this close to mid-gap: no body starts in a plate
+    # half the body's reach across the gap: L/2 upright, d/2 turned
+    reach = max([L] + [s["diameter_m"] for s in lay["turned"]]) / 2
+    half_y = 0.5 * (d.plate_y_m - reach)  # centres this close to mid-gap: no body starts in a plate
     region = (margin, scene.geometry.length_m - margin, -half_y, half_y, margin, d.box_z_m[1] - 2 * d.diameter_max_m)
     return {"sizes": sizes, "spheres": lay["spheres"], "n_core": lay["n_core"], "end_spheres": lay["end_spheres"],
             "dist_seed": dist_seed, "insert_seed": insert_seed, "fill_region": region,
-            "check_fraction": CYLINDER_CHECK_FRACTION}
+            "check_fraction": CYLINDER_CHECK_FRACTION, "turned": bool(lay["turned"]),
+            "upright_templates": len(lay["sizes"])}
 
 
 def context(scene: Scene, d: Derived | None = None, packing: bool = False, resume: ck.Plan | None = None,
@@ -114,18 +120,21 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False, resum
     d = d or derive(scene)
     mat = scene.material
     T = {"grain": dv.TYPE_GRAIN, "bulldozer": dv.TYPE_BULLDOZER, "floor": dv.TYPE_FLOOR,
-         "plate": dv.TYPE_PLATE, "lid": dv.TYPE_LID}
+         "plate": dv.TYPE_PLATE, "lid": dv.TYPE_LID, "turned": dv.TYPE_TURNED}
+    n_types = dv.atom_types(scene)
+    grain_types = [T["grain"]] + ([T["turned"]] if n_types >= T["turned"] else [])
     plate_deg = mat.plate_friction_deg if mat.plate_friction_deg is not None else mat.wall_friction_deg
     floor_deg = mat.floor_friction_deg if mat.floor_friction_deg is not None else mat.friction_deg
     mu = _tan(mat.friction_deg)
-    friction = _pair_matrix({(T["grain"], T["bulldozer"]): _tan(mat.wall_friction_deg),
-                             (T["grain"], T["floor"]): _tan(floor_deg),
-                             (T["grain"], T["plate"]): _tan(plate_deg),
-                             (T["lid"], T["bulldozer"]): _tan(mat.wall_friction_deg),
-                             (T["lid"], T["floor"]): _tan(mat.wall_friction_deg),
-                             (T["lid"], T["plate"]): _tan(plate_deg)}, mu)
-    rolling = (_pair_matrix({(i, j): 0.0 for i in range(1, dv.N_TYPES + 1) for j in range(1, dv.N_TYPES + 1)
-                             if (i, j) != (T["grain"], T["grain"])}, mat.rolling_friction)
+    pairs = {(T["lid"], T["bulldozer"]): _tan(mat.wall_friction_deg),
+             (T["lid"], T["floor"]): _tan(mat.wall_friction_deg),
+             (T["lid"], T["plate"]): _tan(plate_deg)}
+    for g in grain_types:  # turned grains are of the grains' material
+        pairs.update({(g, T["bulldozer"]): _tan(mat.wall_friction_deg), (g, T["floor"]): _tan(floor_deg),
+                      (g, T["plate"]): _tan(plate_deg)})
+    friction = _pair_matrix(pairs, mu, n_types)
+    rolling = (_pair_matrix({(i, j): 0.0 for i in range(1, n_types + 1) for j in range(1, n_types + 1)
+                             if not (i in grain_types and j in grain_types)}, mat.rolling_friction, n_types)
                if mat.rolling_friction > 0 else None)
     thermo = scene.numerics.thermo_every or max(100, d.steps_per_half_cycle // 10)
     columns = list(scene.output.dump_columns)
@@ -137,14 +146,16 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False, resum
         "scene": scene, "d": d, "g": scene.geometry, "gr": scene.grains, "mat": mat,
         "b": scene.bulldozer, "lid": scene.lid, "plates": scene.model.kind in ("plates", "cylinders"),
         "cylinders": cylinders, "cyl": cylinders_context(scene, d) if cylinders else None,
-        "types": T, "n_types": dv.N_TYPES,
-        "restitution": _pair_matrix({}, mat.restitution), "friction": friction, "rolling": rolling,
+        "types": T, "n_types": n_types,
+        "restitution": _pair_matrix({}, mat.restitution, n_types), "friction": friction, "rolling": rolling,
         "thermo_every": thermo,
         "sin_slope": math.sin(math.radians(scene.geometry.initial_slope_deg)),
         "cos_slope": math.cos(math.radians(scene.geometry.initial_slope_deg)), "motion": motion_command(scene),
         "packing": packing, "packing_file": PACKING_FILE, "settled_file": SETTLED_FILE,
         "fill_file": FILL_FILE, "fill_count": d.fill_count, "floor_file": FLOOR_FILE, "face_file": FACE_FILE,
         "face_motion": face_motion(scene, d) if d.rough_face_count else None,
+        "bodies_file": BODIES_FILE,
+        "turned_marker": " turned=${nturned}" if cylinders and scene.grains.turned_fraction > 0 else "",
         "wall_stl": WALL_STL, "strobe_file": strobe_file(scene.output.dump_format), "force_file": FORCE_FILE,
         "force_columns": force_columns(scene.lid is not None), "gravity_m_s2": dv.GRAVITY_M_S2,
         "dump_columns": columns,
@@ -236,7 +247,7 @@ def fill_data(scene: Scene, d: Derived | None = None) -> str:
     box = [f"{x0:.10g} {x1:.10g} xlo xhi", f"{y0:.10g} {y1:.10g} ylo yhi", f"{z0:.10g} {z1:.10g} zlo zhi"]
     if scene.model.kind == "cylinders":
         return "\n".join([f"LIGGGHTS data file: the box of scene {scene.name} (cylinders are inserted)", "",
-                          "0 atoms", f"{dv.N_TYPES} atom types", "", *box]) + "\n"
+                          "0 atoms", f"{dv.atom_types(scene)} atom types", "", *box]) + "\n"
     gr = scene.grains
     rng = np.random.default_rng(scene.model.seed)
     n = d.fill_count

@@ -17,6 +17,8 @@ RANDOM_FILL_FRACTION = 0.4
 # cylinders: a polydisperse pile is inserted from this many diameter classes (one template each)
 CYLINDER_SIZES = 5
 CYLINDER_END_SPHERES = 3  # default spheres on the rim of each end face
+# with turned grains: top, bottom and both plates on each rim of a turned grain (an even count)
+CYLINDER_TURNED_END_SPHERES = 4
 CYLINDER_SETTLE_EXTRA_S = 0.1  # after the fall from the insertion region, before the first settling
 
 # in D: the mesh behind a rough face, and the wall's lower edge above a rough floor; the gap keeps
@@ -31,6 +33,15 @@ FORCE_CHAIN_FACTOR = 10.0  # largest contact force over the mean one at the pass
 # LIGGGHTS atom types; the wall objects carry their own type so each pair has its own friction
 TYPE_GRAIN, TYPE_BULLDOZER, TYPE_FLOOR, TYPE_PLATE, TYPE_LID = 1, 2, 3, 4, 5
 N_TYPES = 5
+# cylinders with grains.turned_fraction > 0: the spheres of turned grains, the grains' material;
+# the type column of the dump tells them apart. Only then do decks declare a 6th type, so the
+# decks (and the restarts) of every other scene keep their 5.
+TYPE_TURNED = 6
+
+
+def atom_types(scene) -> int:
+    """The atom types a scene's deck and data file declare."""
+    return TYPE_TURNED if scene.grains.turned_fraction > 0 else N_TYPES
 
 
 def next_prime(n: int) -> int:
@@ -86,6 +97,7 @@ class Derived:
     fill_count: int  # grains written to the fill (= lattice_nx * lattice_nz sites for either fill)
     fill_top_m: float  # top of the filled region: the lattice or the random-placement region
     small_count: int  # small grains among fill_count (0 without a mixture)
+    turned_count: int  # cylinders: turned grains (axis along x) among fill_count inserted (0 without)
     rough_floor_x_m: tuple[float, float] | None  # centres of the first and last fixed floor grain
     rough_floor_count: int  # fixed floor grains, of diameter D, at most D apart, centred at z = D/2
     rough_face_count: int  # grains of diameter D carried by the wall, centred at x = -D/2 (at rest)
@@ -118,35 +130,65 @@ def cylinder_layout(scene) -> dict:
       plate friction resists the grain's rotation in the plane as on a flat end.
     The body has the mass and inertia tensor of a solid d x L cylinder. The first sphere of every
     body is the central core sphere: the stroboscopic dump writes that one, at the body's centre.
+
+    With grains.turned_fraction > 0, `turned` holds a second family, one template per class, of
+    cylinders lying in the plane of the layer (axis along x): the same spheres with x and y
+    swapped, except that both rims start at the top of the side (angle measured from +z about the
+    axis) and are not staggered, so that with an even `end` each rim has a sphere at the top and
+    the bottom of the side in the mid-plane (the corners of the L x d rectangle the grain shows in
+    the x-z plane) and, for end = 4, one against each plate (the side's line of contact with a
+    plate, at both ends). Across the layer a turned grain spans d. Its inertia tensor is the same
+    cylinder's with the axis along x; it turns about y only (`tflag off on off`, on its angular
+    momentum in the box frame): the sphere model is not round about its axis, and a roll would move
+    the rims out of the mid-plane (with x alone locked, rolls of up to 35 degrees were seen in the
+    test pile, through the yaw the plates allow); the plates leave a turned grain a yaw of a few
+    degrees only. Number fractions: (1 - turned_fraction) of each class upright, turned_fraction turned.
     """
     gr = scene.grains
     D, p = gr.diameter_m, gr.polydispersity
     L = gr.length_m if gr.length_m is not None else D
-    end = scene.model.end_spheres or CYLINDER_END_SPHERES
+    turned = gr.turned_fraction
+    end = scene.model.end_spheres or (CYLINDER_TURNED_END_SPHERES if turned > 0 else CYLINDER_END_SPHERES)
     n_sizes = CYLINDER_SIZES if p > 0 else 1
     classes = [(dc * (1 + p * (2 * k + 1 - n_sizes) / n_sizes), f / n_sizes)
                for dc, f in size_classes(gr) for k in range(n_sizes)]
     c_min = min(min(d for d, _ in classes), L)
     n_core = 1 if L <= 1.5 * c_min else 2 * math.ceil((L - c_min) / c_min) + 1
-    sizes = []
+    sizes, lying = [], []
     for d, number_fraction in classes:
         c = min(d, L)
         core_y = [0.0] if n_core == 1 else [(j - (n_core - 1) / 2) * (L - c) / (n_core - 1) for j in range(n_core)]
         core_y.sort(key=abs)  # the central sphere first
-        spheres = [(0.0, y, 0.0, c / 2) for y in core_y]
         r = min(d, L) / 4
         arm = d / 2 - r
+        mass = gr.density_kg_m3 * math.pi * d**2 / 4 * L
+        i_axis = mass * d**2 / 8
+        i_cross = mass * (3 * d**2 / 4 + L**2) / 12
+        base = {"diameter_m": d, "mass_kg": mass, "core_radius_m": c / 2, "rim_radius_m": r}
+        spheres = [(0.0, y, 0.0, c / 2) for y in core_y]
         for side, offset in ((1, 0.0), (-1, 0.5)):
             for j in range(end):
                 a = 2 * math.pi * (j + offset) / end
                 spheres.append((arm * math.cos(a), side * (L / 2 - r), arm * math.sin(a), r))
-        mass = gr.density_kg_m3 * math.pi * d**2 / 4 * L
-        i_axis = mass * d**2 / 8
-        i_cross = mass * (3 * d**2 / 4 + L**2) / 12
-        sizes.append({"diameter_m": d, "mass_kg": mass, "inertia": (i_cross, 0.0, 0.0, i_axis, 0.0, i_cross),
-                      "spheres": spheres, "core_radius_m": c / 2, "rim_radius_m": r,
-                      "number_fraction": number_fraction})
-    return {"sizes": sizes, "n_core": n_core, "end_spheres": end, "spheres": n_core + 2 * end, "length_m": L}
+        spheres = _zeros_cleaned(spheres, d)
+        sizes.append({**base, "inertia": (i_cross, 0.0, 0.0, i_axis, 0.0, i_cross), "spheres": spheres,
+                      "number_fraction": number_fraction * (1 - turned), "turned": False})
+        if turned > 0:
+            spheres = [(x, 0.0, 0.0, c / 2) for x in core_y]
+            for side in (1, -1):
+                for j in range(end):
+                    a = 2 * math.pi * j / end
+                    spheres.append((side * (L / 2 - r), arm * math.sin(a), arm * math.cos(a), r))
+            spheres = _zeros_cleaned(spheres, d)
+            lying.append({**base, "inertia": (i_axis, 0.0, 0.0, i_cross, 0.0, i_cross), "spheres": spheres,
+                          "number_fraction": number_fraction * turned, "turned": True})
+    return {"sizes": sizes, "turned": lying, "n_core": n_core, "end_spheres": end, "spheres": n_core + 2 * end,
+            "length_m": L}
+
+
+def _zeros_cleaned(spheres, scale_m: float) -> list[tuple[float, ...]]:
+    """Sphere coordinates with the rounding noise of cos(pi/2) and the like (1e-19 m) set to 0."""
+    return [tuple(0.0 if abs(v) < 1e-12 * scale_m else v for v in s) for s in spheres]
 
 
 def size_classes(grains) -> list[tuple[float, float]]:
@@ -201,6 +243,7 @@ def derive(scene) -> Derived:
     if g.rough_floor:
         fill_top += D  # the fill starts on top of the fixed floor row
     small_count = round(gr.small_fraction * fill_count)
+    turned_count = round(gr.turned_fraction * fill_count)
     # pile area under h0 + x tan(beta), cut at the floor
     t = math.tan(math.radians(g.initial_slope_deg))
     x_end = g.length_m if t >= 0 else min(g.length_m, g.height_m / -t)
@@ -268,6 +311,7 @@ def derive(scene) -> Derived:
         particle_steps_estimate=float(n_est) * spheres * (cycle_steps + 2 * settle_steps + fill_steps),
         inertial_number=inertial_number(scene), spheres_per_grain=spheres, fill_steps=fill_steps,
         fill=fill, fill_count=fill_count, fill_top_m=fill_top, small_count=small_count,
+        turned_count=turned_count,
         rough_floor_x_m=floor_x, rough_floor_count=n_floor,
         rough_face_count=int((top - d_max - wall_bottom) // D) if b.rough_face else 0,
         wall_mesh_x_m=-ROUGH_MESH_GAP * D if b.rough_face else 0.0, wall_bottom_m=wall_bottom,

@@ -8,6 +8,7 @@ A run folder holds everything of one run (the table in README.md says what each 
                       pile of another run, settled.data once its own pile has settled
     screen.txt        LIGGGHTS' screen output; log.liggghts its log
     strobe.dump       grains at both extremes of every cycle (strobe.bin when binary)
+    bodies.dump       cylinders: every sphere of every body at the start and the end of the cycles
     wall_force.txt    `FORCE_COLUMNS` (and `LID_COLUMNS` with a lid) through every cycle
     contacts.dump     with output.contacts: grain-grain contacts at the strobe steps (`dump
                       local`), wall_contacts.dump those of the bulldozer
@@ -45,6 +46,7 @@ CONTACTS_FILE = "contacts.dump"            # output.contacts: grain-grain contac
 WALL_CONTACTS_FILE = "wall_contacts.dump"  # and the bulldozer's contacts
 FLOOR_FILE = "floor.dump"  # geometry.rough_floor: the fixed floor row at the start and the end of the cycles
 FACE_FILE = "face.dump"    # bulldozer.rough_face: the face's grains at every extreme
+BODIES_FILE = "bodies.dump"  # cylinders: every sphere of every body at the start and the end of the cycles
 FILL_FILE = "fill.data"
 SETTLED_FILE = "settled.data"
 PACKING_FILE = "packing.data"
@@ -94,7 +96,8 @@ def output_files(scene) -> dict[str, str]:
     return {"deck": DECK_FILE, "fill": FILL_FILE, "settled": SETTLED_FILE, "wall_stl": WALL_STL,
             "log": LOG_FILE, "screen": SCREEN_FILE, "strobe": strobe_file(scene.output.dump_format),
             "wall_force": FORCE_FILE, "scene": SCENE_FILE,
-            **({"contacts": CONTACTS_FILE, "wall_contacts": WALL_CONTACTS_FILE} if scene.output.contacts else {})}
+            **({"contacts": CONTACTS_FILE, "wall_contacts": WALL_CONTACTS_FILE} if scene.output.contacts else {}),
+            **({"bodies": BODIES_FILE} if scene.model.kind == "cylinders" else {})}
 
 
 @contextlib.contextmanager

@@ -224,7 +224,8 @@ def read_results(directory: Path, watcher: LogWatcher, d: Derived, scene, packin
         warnings.append(f"largest grain overlap {100 * rel:.2f}% of the diameter exceeds {100 * limit:.2g}%: "
                         "the grains are too soft for this load (raise youngs_modulus_pa)")
     cyclic = watcher.max_overlap_m.get("cycles", float("nan")) / scene.grains.diameter_m
-    return {"grains": final, "frames": d.n_frames, "max_overlap_m": overlap, "max_overlap_rel": round(rel, 6),
+    turned = {"turned_grains": stages["done"]["turned"]} if "turned" in stages["done"] else {}
+    return {"grains": final, **turned, "frames": d.n_frames, "max_overlap_m": overlap, "max_overlap_rel": round(rel, 6),
             "max_overlap_limit_rel": limit,
             "overlap_cycles": {"predicted_rel": round(d.predicted_max_overlap_rel, 6), "measured_rel": round(cyclic, 6),
                                "youngs_modulus_pa": d.youngs_modulus_pa, "youngs_modulus_source": d.youngs_modulus_source},

@@ -83,6 +83,11 @@ class Grains:
                             doc="initial placement before settling: lattice (a square lattice) or random (random "
                                 "sequential placement of the same grains in a taller region, from the seed); default "
                                 "lattice; cylinders are always inserted at random")
+    turned_fraction: float = spec(_rule(lambda v: 0 <= v <= 0.5, "must lie within [0, 0.5]"), 0.0,
+                                  doc="cylinders: number fraction of grains turned to lie with their axis along x, "
+                                      "parallel to the plates (an L x d rectangle in the x-z plane, spanning d across "
+                                      "the gap), to break the hexagonal order of equal grains; the dump's type column "
+                                      "marks them (type 6)")
 
 
 @dataclass(frozen=True)
@@ -140,13 +145,15 @@ class Lid:
 class Model:
     kind: str = spec(_rule(lambda v: v in MODEL_KINDS, f"must be one of {', '.join(MODEL_KINDS)}"), "inplane",
                      doc="inplane: spheres held in the x-z plane; plates: a monolayer of spheres between two glass plates; "
-                         "cylinders: d x L cylinders (axis along y) made of overlapping spheres, between the plates")
+                         "cylinders: d x L cylinders (axis along y; some along x with grains.turned_fraction) made of overlapping "
+                         "spheres, between the plates")
     seed: int = spec(_rule(lambda v: 0 <= v < 10**9, "must be an integer within [0, 1e9)"), 1)
     plate_gap: float = spec(_rule(lambda v: 1.0 < v <= 2.0, "must lie within (1, 2] (in largest grain diameters; in lengths L for cylinders)"),
                             1.05, doc="plate gap in units of the largest grain diameter (plates) or of the length L (cylinders)")
     end_spheres: int | None = spec(_rule(lambda v: 2 <= v <= 12, "must be an integer within [2, 12]"), None,
                                    doc="cylinders: spheres on the rim of each end face (they give the flat ends their "
-                                       "friction on the plates); default 3, so 7 spheres per cylinder when L <= 1.5 d")
+                                       "friction on the plates); default 3, so 7 spheres per cylinder when L <= 1.5 d (4 and 9 "
+                                       "with grains.turned_fraction > 0)")
 
 
 @dataclass(frozen=True)
@@ -339,6 +346,8 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
     if m.kind == "plates" and gr.length_m is not None and gr.length_m > m.plate_gap * d_max:
         problems.append(("[grains] length_m", gr.length_m,
                          f"grains wider than the plate gap ({m.plate_gap * d_max:g} m) cannot fit between the plates"))
+    if m.kind != "cylinders" and gr.turned_fraction > 0:
+        problems.append(("[grains] turned_fraction", gr.turned_fraction, "applies to kind = cylinders only"))
     if m.kind != "cylinders" and m.end_spheres is not None:
         problems.append(("[model] end_spheres", m.end_spheres, "applies to kind = cylinders only"))
     if m.kind == "cylinders" and scene.output.contacts:
@@ -487,6 +496,17 @@ def _cylinder_problems(scene: Scene) -> list[tuple[str, object, str]]:
                          "must be 1 for cylinders: multisphere bodies run serially in LIGGGHTS-PUBLIC"))
     if scene.lid is not None:
         problems.append(("[lid] mass_kg", scene.lid.mass_kg, "a lid is not available with cylinders"))
+    if gr.turned_fraction > 0:
+        d_max = gr.diameter_m * (1 + gr.polydispersity)
+        if d_max >= m.plate_gap * L:
+            problems.append(("[grains] turned_fraction", gr.turned_fraction,
+                             f"a turned cylinder spans its diameter across the layer: the largest diameter "
+                             f"D (1 + polydispersity) = {d_max:g} m must be below the plate gap (plate_gap x L "
+                             f"= {m.plate_gap * L:g} m); lower polydispersity or raise [model] plate_gap"))
+        if m.end_spheres is not None and m.end_spheres % 2:
+            problems.append(("[model] end_spheres", m.end_spheres,
+                             "must be even with turned_fraction > 0: each rim of a turned cylinder needs a sphere "
+                             "at the top and at the bottom of its side"))
     return problems
 
 
@@ -575,6 +595,8 @@ def scene_reference() -> str:
             "- `cylinders`: `length_m` within [0.5, 2] diameters (default D), the gap (`plate_gap` times L) at most",
             f"  {CYLINDER_MAX_GAP} L, one MPI process, no lid;"
             " `end_spheres` only with cylinders;",
+            "- `turned_fraction` > 0 with cylinders only, the largest diameter D (1 + polydispersity) below the",
+            "  gap (`plate_gap` times L), and `end_spheres` even (default 4 then: both families have the same spheres);",
             "- the timestep (given or derived) within [0.01, 0.3] of the Rayleigh time of the smallest grain;",
             "  it is then shortened so that a half period is a whole number of steps (the extremes fall on steps);",
             "- the peak wall acceleration x0/2 (2 pi / T)^2 below g;",

@@ -88,6 +88,67 @@ def test_cylinders_deck_inserts_multisphere_bodies_between_plates(tiny_dict):
         deck.render_deck(scene, packing=True)
 
 
+TURNED = {"model.kind": "cylinders", "grains.turned_fraction": 0.3, "grains.polydispersity": 0.04}
+
+
+@pytest.mark.parametrize("length,end", [(None, None), (0.006, 2), (0.009, 6)])
+def test_turned_cylinders_lie_along_x_as_rectangles_in_the_plane(tiny_dict, length, end):
+    over = dict(TURNED, **({"grains.length_m": length} if length else {}), **({"model.end_spheres": end} if end else {}))
+    scene = scene_from_dict(apply_overrides(tiny_dict, over))
+    lay = cylinder_layout(scene)
+    L, end = lay["length_m"], lay["end_spheres"]
+    assert len(lay["turned"]) == len(lay["sizes"]) == 5
+    for up, s in zip(lay["sizes"], lay["turned"]):
+        dia = s["diameter_m"]
+        xyz = np.array([p[:3] for p in s["spheres"]])
+        r = np.array([p[3] for p in s["spheres"]])
+        assert len(r) == len(up["spheres"]) == lay["spheres"]  # the same count: one core detection for both
+        np.testing.assert_array_equal(xyz[0], 0.0)  # the central sphere first
+        np.testing.assert_allclose(r, [p[3] for p in up["spheres"]])
+        radial = np.hypot(xyz[:, 1], xyz[:, 2]) + r
+        axial = np.abs(xyz[:, 0]) + r
+        assert radial.max() == pytest.approx(dia / 2) and np.all(radial <= dia / 2 + 1e-12)
+        assert axial.max() == pytest.approx(L / 2) and np.all(axial <= L / 2 + 1e-12)
+        assert (np.abs(xyz[:, 1]) + r).max() == pytest.approx(dia / 2)  # spans d across the layer
+        # the corners of the L x d rectangle in the mid-plane: a sphere at the top and the bottom of each end
+        rim = np.isclose(axial, L / 2) & (np.arange(len(r)) >= lay["n_core"])
+        assert rim.sum() == 2 * end
+        for sx in (1, -1):
+            for sz in (1, -1):
+                corner = rim & (np.sign(xyz[:, 0]) == sx) & np.isclose(xyz[:, 1], 0) & np.isclose(xyz[:, 2] + sz * r, sz * dia / 2)
+                assert corner.sum() == 1, (sx, sz)
+        np.testing.assert_allclose(xyz.mean(axis=0), 0.0, atol=1e-15)
+        assert s["mass_kg"] == up["mass_kg"]
+        i_cross, _, _, i_axis, _, _ = up["inertia"]
+        assert s["inertia"] == (i_axis, 0.0, 0.0, i_cross, 0.0, i_cross)
+        assert s["number_fraction"] == pytest.approx(0.3 / 5) and up["number_fraction"] == pytest.approx(0.7 / 5)
+
+
+def test_turned_cylinders_deck_inserts_both_families_by_number(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, TURNED))
+    d = derive(scene)
+    text = deck.render_deck(scene)
+    ctx = deck.cylinders_context(scene, d)
+    assert text.count("particletemplate/multisphere") == 10 and text.count("atom_type 6 ") == 5
+    assert text.count("use_density tflag off on off") == 5 and text.count("atom_type 1 ") == 5
+    assert [f" type {k} mass" in text for k in range(1, 11)] == [True] * 10  # multisphere types 1..10
+    numbers = np.array([s["mass_fraction"] / s["mass_kg"] for s in ctx["sizes"]])
+    numbers /= numbers.sum()
+    assert numbers[[s["turned"] for s in ctx["sizes"]]].sum() == pytest.approx(0.3)
+    assert text.count("particledistribution/discrete") == 1 and text.count("insert/pack") == 1
+    assert "group           coreturned intersect core turned" in text
+    assert "EMBANKMENT stage=done grains=${ngrains} spheres=${nspheres} turned=${nturned}" in text
+    assert "dump bodies     grains custom ${ncycle} bodies.dump" in text
+    assert "coefficientFriction peratomtypepair 6" in text and "6 atom types" in deck.fill_data(scene)
+    friction = deck.context(scene)["friction"]
+    assert friction[5] == friction[0]  # turned grains: the grains' material against every type
+    half_y = ctx["fill_region"][3]
+    widest = max(s["diameter_m"] for s in ctx["sizes"] if s["turned"])
+    assert half_y > 0 and half_y + widest / 2 < d.plate_y_m  # no turned body starts in a plate
+    plain = deck.render_deck(scene_from_dict(apply_overrides(tiny_dict, {"model.kind": "cylinders"})))
+    assert "peratomtypepair 5" in plain and "turned" not in plain and "tflag" not in plain
+
+
 @pytest.mark.parametrize("length,end", [(None, 3), (0.004, 2), (0.009, 5)])
 def test_cylinder_spheres_fill_the_cylinder_and_reach_its_faces_and_edge(tiny_dict, length, end):
     over = {"model.kind": "cylinders", "model.end_spheres": end}

@@ -63,6 +63,15 @@ INVALID = [
     ({"model.kind": "cylinders", "lid": {"mass_kg": 0.02}}, "[lid] mass_kg", "not available with cylinders"),
     ({"model.kind": "cylinders", "model.end_spheres": 1}, "[model] end_spheres", "[2, 12]"),
     ({"model.end_spheres": 4}, "[model] end_spheres", "kind = cylinders only"),
+    ({"grains.turned_fraction": 0.2}, "[grains] turned_fraction", "kind = cylinders only"),
+    ({"model.kind": "plates", "grains.turned_fraction": 0.3}, "[grains] turned_fraction", "kind = cylinders only"),
+    ({"model.kind": "cylinders", "grains.turned_fraction": 0.6}, "[grains] turned_fraction", "[0, 0.5]"),
+    ({"model.kind": "cylinders", "grains.turned_fraction": -0.1}, "[grains] turned_fraction", "[0, 0.5]"),
+    ({"model.kind": "cylinders", "grains.turned_fraction": "some"}, "[grains] turned_fraction", "must be a number"),
+    # TINY's polydispersity 0.1 makes the largest grain 1.1 D, wider than the default gap of 1.05 L
+    ({"model.kind": "cylinders", "grains.turned_fraction": 0.2}, "[grains] turned_fraction", "below the plate gap"),
+    ({"model.kind": "cylinders", "grains.turned_fraction": 0.2, "grains.polydispersity": 0.0, "model.end_spheres": 3},
+     "[model] end_spheres", "must be even with turned_fraction > 0"),
 ]
 
 
@@ -112,6 +121,18 @@ def test_cylinders_accept_a_length_other_than_the_diameter_and_fit_the_gap_to_it
     assert d.spheres_per_grain == 1 + 2 * 4  # L <= 1.5 d_min: one core sphere on the axis
     longer = derive(scene_from_dict(_with({"model.kind": "cylinders", "grains.length_m": 0.008})))
     assert longer.spheres_per_grain == 3 + 2 * 3  # a chain of three, at most c/2 apart
+
+
+def test_turned_cylinders_fit_the_gap_across_their_diameter():
+    scene = scene_from_dict(_with({"model.kind": "cylinders", "grains.turned_fraction": 0.25,
+                                   "grains.polydispersity": 0.04}))
+    d = derive(scene)
+    assert scene.grains.diameter_m * 1.04 < 2 * d.plate_y_m
+    assert d.turned_count == round(0.25 * d.fill_count) and d.spheres_per_grain == 1 + 2 * 4
+    with pytest.raises(SceneError, match="below the plate gap"):
+        scene_from_dict(_with({"model.kind": "cylinders", "grains.turned_fraction": 0.25,
+                               "grains.polydispersity": 0.05}))
+    assert derive(scene_from_dict(_with({"model.kind": "cylinders"}))).turned_count == 0
 
 
 def test_all_problems_of_a_scene_are_listed_at_once():
