@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from analysis.io.dumps import iter_frames as read_frames
-from liggghts_driver.derived import cylinder_layout, derive
+from liggghts_driver.derived import TYPE_TURNED, cylinder_layout, derive
 from liggghts_driver.flows.postprocess import after_run
 from liggghts_driver.runner import read_manifest, run_scene
 from liggghts_driver.scene import apply_overrides, scene_from_dict
@@ -88,3 +88,103 @@ def test_the_pile_settles_to_about_h0(cylinder_run):
     surface = [top[(x >= a) & (x < a + 2 * D)].max() for a in np.arange(D, scene.geometry.length_m - 3 * D, 2 * D)]
     assert abs(np.median(surface) - h0) < 1.5 * D
     assert z.min() > 0 and np.all(z - r > -0.05 * r)  # resting on the floor, not through it
+
+
+# Equal grains (no polydispersity), the paper's D = L: upright cylinders alone order hexagonally.
+EQUAL = {"model.kind": "cylinders", "grains.polydispersity": 0.0, "bulldozer.cycles": 1}
+TURNED_FRACTION = 0.3
+
+
+@pytest.fixture(scope="module")
+def turned_runs(tmp_path_factory):
+    """The tiny pile of equal cylinders, one cycle, without and with turned grains, on one seed;
+    both with 4 spheres per rim, so that they differ only by the turned grains."""
+    from tests.conftest import TINY
+
+    runs = {}
+    for fraction in (0.0, TURNED_FRACTION):
+        over = {**EQUAL, "model.end_spheres": 4, "grains.turned_fraction": fraction}
+        scene = scene_from_dict(apply_overrides(TINY, over))
+        run = tmp_path_factory.mktemp(f"turned-{fraction}") / "run"
+        runs[fraction] = scene, derive(scene), run, run_scene(scene, run, progress=False, after=after_run)
+    return runs
+
+
+def _bodies(run, d, scene):
+    """Per frame of bodies.dump: each body's type, its spheres' positions (bodies x spheres x 3, m)
+    and radii; a body's spheres have consecutive ids, the central one first."""
+    n = d.spheres_per_grain
+    out = []
+    for f in read_frames(run / "bodies.dump"):
+        ids = f.columns["id"]
+        assert len(ids) % n == 0
+        xyz = np.column_stack([f.columns[c] for c in ("x", "y", "z")]).reshape(-1, n, 3)
+        types = f.columns["type"].reshape(-1, n)
+        assert np.all(types == types[:, :1]) and np.all(np.diff(ids.reshape(-1, n), axis=1) == 1)
+        out.append((types[:, 0], xyz, f.columns["radius"].reshape(-1, n)))
+    return out
+
+
+def _axes(xyz, lay):
+    """Unit vector of each body's axis: from the centre of one rim to the other's."""
+    k, end = lay["n_core"], lay["end_spheres"]
+    a = xyz[:, k:k + end].mean(axis=1) - xyz[:, k + end:].mean(axis=1)
+    return a / np.linalg.norm(a, axis=1, keepdims=True)
+
+
+def test_turned_runs_are_done_and_analysed_and_record_their_turned_grains(turned_runs):
+    for fraction, (scene, d, run, m) in turned_runs.items():
+        assert m["status"] == "done" and "metrics" in m and m["metrics"]["n_grains"] == m["grains"]
+        assert not any("rayleigh" in w.lower() for w in m["warnings"]), m["warnings"]
+        assert m["derived"]["turned_count"] == round(fraction * d.fill_count)
+        f0 = next(iter(read_frames(run / "strobe.dump")))
+        turned = int(np.sum(f0.columns["type"] == TYPE_TURNED))
+        if fraction:
+            assert m["turned_grains"] == turned == int(_markers(run)["settled"]["turned"])
+        else:
+            assert "turned_grains" not in m and turned == 0
+
+
+def test_both_orientations_are_present_in_about_the_asked_fraction(turned_runs):
+    scene, d, run, m = turned_runs[TURNED_FRACTION]
+    assert d.turned_count == round(TURNED_FRACTION * d.fill_count)
+    markers = _markers(run)
+    assert abs(int(markers["filled"]["turned"]) - d.turned_count) <= 1  # insert/pack follows the distribution
+    for f in read_frames(run / "strobe.dump"):
+        share = np.mean(f.columns["type"] == TYPE_TURNED)
+        assert abs(share - TURNED_FRACTION) < 0.06, share  # the trim removes bodies of both kinds at random
+
+
+def test_turned_bodies_lie_along_x_and_upright_ones_along_y(turned_runs):
+    scene, d, run, m = turned_runs[TURNED_FRACTION]
+    lay = cylinder_layout(scene)
+    frames = _bodies(run, d, scene)
+    assert len(frames) == 2  # the start and the end of the cycles
+    for types, xyz, _ in frames:
+        axis = _axes(xyz, lay)
+        turned = types == TYPE_TURNED
+        assert turned.sum() == m["turned_grains"]
+        # turned: inserted along x, then turned about y only, so the axis stays in the x-z plane
+        # (measured: exactly, and at all angles within it); upright: across the layer (within 8 deg)
+        assert np.abs(axis[turned, 1]).max() < np.sin(np.radians(1))
+        assert np.abs(axis[~turned, 1]).min() > np.cos(np.radians(12))
+
+
+def test_both_kinds_stay_between_the_plates(turned_runs):
+    scene, d, run, m = turned_runs[TURNED_FRACTION]
+    for types, xyz, radius in _bodies(run, d, scene):
+        reach = np.abs(xyz[..., 1]) + radius  # every sphere of every body
+        assert reach.max() < d.plate_y_m + 0.01 * scene.grains.diameter_m
+    for f in read_frames(run / "strobe.dump"):
+        assert f.columns["x"].min() > -0.1 * scene.grains.diameter_m
+        assert f.columns["x"].max() < scene.geometry.length_m
+
+
+def test_turned_grains_lower_the_hexatic_order(turned_runs):
+    psi6 = {f: m["metrics"]["psi6_mean"] for f, (_, _, _, m) in turned_runs.items()}
+    psi6_initial = {f: m["metrics"]["psi6_mean_initial"] for f, (_, _, _, m) in turned_runs.items()}
+    # measured (seed 3, 1 cycle, 167 and 160 grains): psi6_mean 0.722 without turned grains and
+    # 0.547 with 0.3 (48 turned), psi6_mean_initial (settled, before the cycles) 0.676 and 0.556;
+    # the polydisperse upright pile of `cylinder_run` (polydispersity 0.1) gave 0.586
+    assert psi6[TURNED_FRACTION] < psi6[0.0] - 0.08, psi6
+    assert psi6_initial[TURNED_FRACTION] < psi6_initial[0.0] - 0.08, psi6_initial
