@@ -188,3 +188,21 @@ def test_turned_grains_lower_the_hexatic_order(turned_runs):
     # the polydisperse upright pile of `cylinder_run` (polydispersity 0.1) gave 0.586
     assert psi6[TURNED_FRACTION] < psi6[0.0] - 0.08, psi6
     assert psi6_initial[TURNED_FRACTION] < psi6_initial[0.0] - 0.08, psi6_initial
+
+
+def test_a_turned_run_extended_from_its_checkpoint_keeps_its_turned_grains_in_the_plane(turned_runs, tmp_path):
+    import dataclasses
+    import shutil
+
+    scene, d, run, m = turned_runs[TURNED_FRACTION]
+    longer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=2))
+    folder = tmp_path / "run"
+    shutil.copytree(run, folder)
+    m2 = run_scene(longer, folder, progress=False, after=after_run)
+    assert m2["status"] == "done" and m2["extended_from_cycle"] == 1
+    assert m2["turned_grains"] == m["turned_grains"] and m2["grains"] == m["grains"]
+    frames = _bodies(folder, derive(longer), longer)
+    assert len(frames) == 3  # the start, the end of the first run, the end of the extension
+    types, xyz, _ = frames[-1]
+    axis = _axes(xyz, cylinder_layout(longer))
+    assert np.abs(axis[types == TYPE_TURNED, 1]).max() < np.sin(np.radians(1))  # the restart kept tflag
