@@ -21,6 +21,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pandas as pd
+from scipy.constants import g as GRAVITY_M_S2
 from scipy.spatial import cKDTree
 
 from .errors import AnalysisError
@@ -45,6 +46,7 @@ from .physics.convection import (
     tracks,
 )
 from .physics.coulomb import predict
+from .physics.inertial import band_inertial_numbers
 from .physics.packing import psi6_mean
 from .physics.diffusion import accumulated_paths, diffusion_coefficients, ensemble_msd, \
     fluctuations, msd_per_grain
@@ -82,7 +84,9 @@ class Analysis:
     without a wall position). force: `force_per_cycle` table plus h_wall_m and force_unit_N (None
     without a force series). wall_x: wall face per frame (m), None if nothing says.
     stress: the coarse-grained stress of the frames with contacts (`stress_stage.StressMaps`),
-    None when the file has no contacts.
+    None when the file has no contacts. band_inertial: `inertial.band_inertial_numbers` of the
+    shear band's grains per half cycle, grain indices those of the run (None without a wall
+    position, half cycles, grain density or bulk density).
     """
 
     path: Path | None
@@ -109,6 +113,7 @@ class Analysis:
     metrics: dict = field(default_factory=dict)
     stress: StressMaps | None = None
     packing: pd.DataFrame | None = None  # set by compute: `_packing_order`
+    band_inertial: pd.DataFrame | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -276,6 +281,23 @@ def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
 
     theory = _theory(scene)
 
+    # inertial number in the shear band
+    band_inertial = None
+    grain_density = (scene.get("grains") or {}).get("density_kg_m3")
+    if failure is not None and grain_density is not None and rho_bulk is not None:
+        time = np.asarray(run.time, float)
+        period = (scene.get("bulldozer") or {}).get("period_s")
+        if not np.isfinite(time).all() and period:  # a dump without its timestep
+            time = np.arange(n_frames) * float(period) / k
+        band_inertial = band_inertial_numbers(
+            positions[:, complete], radius[complete], wall_x, time, k,
+            grain_density_kg_m3=grain_density, bulk_density_kg_m3=rho_bulk, surface_x_m=surface_x,
+            surface_h_m=surface_h, overload_Pa=_lid_load_Pa(scene, thickness), bin_m=bin_size,
+            reach_m=h0_nominal)
+        band_inertial["grain"] = np.flatnonzero(complete)[band_inertial["grain"].to_numpy(int)]
+    elif failure is not None:
+        metrics_warnings.append("no grain or bulk density: no measured inertial number")
+
     # coarse-grained stress, where the file has contacts
     stress = None
     if run.has_contacts:
@@ -297,7 +319,7 @@ def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
         radius=radius, wall_x=wall_x, field=fld, psi=psi, div=div, push=push, pull=pull,
         tracks=track_table, msd=msd, D=D, region=region, surface=surface,
         surface_x=surface_x, surface_h=surface_h, failure=failure, force=force, theory=theory,
-        stress=stress, packing=_packing_order(positions, k))
+        stress=stress, packing=_packing_order(positions, k), band_inertial=band_inertial)
     result.metrics = run_metrics(result, run, manifest, bin_size, window, layer, diffusion_info,
                               rho_bulk, (packing, packing_last), thickness, wall_source,
                               metrics_warnings)
@@ -491,6 +513,15 @@ def _bulk_density(frame, radius, scene, surface_x, h, wall_x, diameter):
     covered = (dist < r[idx]).any(axis=1)
     fraction = float(covered.mean())
     return (density * fraction if density is not None else None), fraction
+
+
+def _lid_load_Pa(scene: dict, thickness) -> float:
+    """The lid's weight over the pile's length and the layer's thickness, Pa (0 without a lid)."""
+    mass = (scene.get("lid") or {}).get("mass_kg")
+    length = (scene.get("geometry") or {}).get("length_m")
+    if not mass or not length or not thickness:
+        return 0.0
+    return float(mass) * GRAVITY_M_S2 / (float(length) * float(thickness))
 
 
 def _force_series(run: Run, k: int):

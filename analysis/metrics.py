@@ -12,6 +12,8 @@ from .io.store import jsonable
 from .physics import coulomb
 from .physics.convection import HALVES, divergence_ratio, mean_speed
 from .physics.coulomb import predict
+from .physics.inertial import band_summary
+from .physics.transient import steady_window
 from .physics.stress import failure_plane_angle_deg
 
 
@@ -96,19 +98,24 @@ def metrics(res, run, manifest, bin_size, window, layer, diffusion_info,
 
     m.update(_theory_metrics(res.theory, m["beta_deg"], unit))
 
-    inertial = derived.get("inertial_number")
+    estimate = derived.get("inertial_number")
     overlap = manifest.get("max_overlap_rel")
     limit = manifest.get("max_overlap_limit_rel")  # the run's own bound on the overlap
-    m["inertial_number"] = inertial
+    m["inertial_number_estimate"] = estimate
+    m.update(band_summary(res.band_inertial, steady_window(res.n_cycles)))
+    measured = m["inertial_number_band_median"]
+    inertial = measured if measured is not None else estimate
+    what = ("measured inertial number (median in the shear band)" if measured is not None
+            else "estimated inertial number")
     m["max_overlap_rel"] = overlap
     m["quasi_static"] = None if inertial is None else bool(inertial <= INERTIAL_DYNAMIC)
     m["overlap_ok"] = None if overlap is None or limit is None else bool(overlap <= limit)
     if inertial is not None and inertial > INERTIAL_DYNAMIC:
-        notes.append(f"inertial number {inertial:.3g} > {INERTIAL_DYNAMIC:g}: the run is not "
+        notes.append(f"{what} {inertial:.3g} > {INERTIAL_DYNAMIC:g}: the run is not "
                      "quasi-static (slow the wall: longer period_s or smaller amplitude_m); the "
                      "Coulomb theory does not apply")
     elif inertial is not None and inertial > INERTIAL_WARN:
-        notes.append(f"inertial number {inertial:.3g} > {INERTIAL_WARN:g}: between quasi-static "
+        notes.append(f"{what} {inertial:.3g} > {INERTIAL_WARN:g}: between quasi-static "
                      "and dynamic; compare with the theory with care")
     if overlap is not None and limit is not None and overlap > limit:
         notes.append(f"largest grain overlap {100 * overlap:.2g}% of the diameter exceeds "

@@ -301,7 +301,8 @@ def test_real_run_rolls_the_right_way_and_pushes_harder(tiny_dict, tmp_path):
     assert m["bulk_density_kg_m3"] == pytest.approx(
         m["packing_fraction"] * scene.grains.density_kg_m3)
     assert m["beta_cyclic_deg"] is not None
-    assert m["quasi_static"] == (m["inertial_number"] <= 1e-2)
+    measured = m["inertial_number_band_median"]
+    assert measured is not None and m["quasi_static"] == (measured <= 1e-2)
     assert m["overlap_ok"] == (m["max_overlap_rel"] <= 0.01)
 
     for name in ("flow.png", "tracks.png", "push_pull.png", "msd.png", "slope_force.png"):

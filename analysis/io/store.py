@@ -100,6 +100,8 @@ def _write_group(g: h5py.Group, res) -> None:
     _array(surf, "h", res.surface_h, "m")
     if res.failure is not None:
         _table(g, "failure", res.failure)
+    if getattr(res, "band_inertial", None) is not None:
+        _table(g, "band_inertial", res.band_inertial)
     if res.force is not None:
         _table(g, "force", res.force.reset_index())
     if res.theory is not None:
@@ -149,7 +151,7 @@ def _field(group, fld, unit):
     _array(group, "count", fld.count)
 
 
-_UNITS = (("_deg", "deg"), ("_rad", "rad"), ("_m", "m"), ("_N", "N"), ("_s", "s"),
+_UNITS = (("_deg", "deg"), ("_rad", "rad"), ("_m", "m"), ("_N", "N"), ("_per_s", "1/s"), ("_s", "s"),
           ("_kg_m3", "kg/m^3"), ("_Pa", "Pa"))
 
 

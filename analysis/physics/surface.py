@@ -10,6 +10,7 @@ m, as in `analysis.physics.convection`; the wall position (m) is the x of its fa
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -176,13 +177,57 @@ def shear_band_angles(positions, wall_x_m, frames_per_cycle=2, bin_m=None, reach
     Method: the displacements of the half cycle are binned by start position (cells of `bin_m`,
     default 1.5 median spacings of the grains); the shear strain |du/dz + dw/dx| of that field
     peaks on the band. In each column within `reach_m` of the foot of the wall (default the
-    pile's height), the band is at the cell of largest shear strain; the plane through the foot
-    z = (x - foot) tan(alpha) is fitted to those points by least squares. Unlike
-    `failure_angles`, no displacement threshold enters.
+    pile's height), the band is at the cell of largest shear strain (`half_cycle_strains`); the
+    plane through the foot z = (x - foot) tan(alpha) is fitted to those points by least squares.
+    Unlike `failure_angles`, no displacement threshold enters.
 
     Returns a DataFrame, one row per half cycle in time order: cycle, half, alpha_strain_deg
     (NaN when fewer than 3 columns hold a band).
     """
+    rows = []
+    for s in half_cycle_strains(positions, wall_x_m, frames_per_cycle, bin_m, reach_m, min_count):
+        alpha = np.nan
+        if len(s.band_columns) >= 3:
+            xc = 0.5 * (s.x_edges[1:] + s.x_edges[:-1])
+            zc = 0.5 * (s.z_edges[1:] + s.z_edges[:-1])
+            d, band = xc[s.band_columns] - s.foot_m, zc[s.band_rows]
+            alpha = float(np.degrees(np.arctan2(np.dot(d, band), np.dot(d, d))))
+        rows.append({"frame": s.start, "cycle": s.start // frames_per_cycle, "half": s.half,
+                     "alpha_strain_deg": alpha})
+    table = pd.DataFrame(rows).sort_values("frame", kind="stable")
+    return table.drop(columns="frame").reset_index(drop=True)
+
+
+@dataclass(frozen=True)
+class HalfCycleStrain:
+    """The strain of one half cycle (frames `start` -> `end`) on a grid of cells [ix, iz].
+
+    gamma: |du/dz + dw/dx|, the shear strain on the x-z axes that locates the band;
+    max_shear: sqrt((du/dx - dw/dz)^2 + (du/dz + dw/dx)^2), the engineering shear strain of
+    the plane of largest shear whatever its orientation (gamma of a simple shear along a band
+    at any angle); both dimensionless, over the half cycle, NaN where a cell has too few grains.
+    band_columns, band_rows: the band, the cell of largest gamma of each column within the reach
+    of the foot of the wall (foot_m, the middle of the wall's stroke) that is sheared at all. cell: flat index
+    ix * nz + iz of each grain's start cell, -1 for a grain missing from either frame.
+    """
+
+    half: str
+    start: int
+    end: int
+    x_edges: np.ndarray
+    z_edges: np.ndarray
+    foot_m: float
+    gamma: np.ndarray
+    max_shear: np.ndarray
+    band_columns: np.ndarray
+    band_rows: np.ndarray
+    cell: np.ndarray
+
+
+def half_cycle_strains(positions, wall_x_m, frames_per_cycle=2, bin_m=None, reach_m=None,
+                       min_count=2) -> list[HalfCycleStrain]:
+    """The strain field and shear band of every half cycle, push ones first, each in time
+    order; parameters as `shear_band_angles`."""
     positions = np.asarray(positions, dtype=float)
     wall_x_m = np.asarray(wall_x_m, dtype=float)
     xz = positions[..., [X, Z]]
@@ -193,8 +238,8 @@ def shear_band_angles(positions, wall_x_m, frames_per_cycle=2, bin_m=None, reach
     x_edges = np.arange(np.nanmin(xz[..., 0]), np.nanmax(xz[..., 0]) + bin_m, bin_m)
     z_edges = np.arange(0.0, np.nanmax(xz[..., 1]) + bin_m, bin_m)
     nx, nz = len(x_edges) - 1, len(z_edges) - 1
-    xc, zc = 0.5 * (x_edges[1:] + x_edges[:-1]), 0.5 * (z_edges[1:] + z_edges[:-1])
-    rows = []
+    xc = 0.5 * (x_edges[1:] + x_edges[:-1])
+    out = []
     for half in HALVES:
         a_frames, b_frames = half_cycle_frames(len(positions), frames_per_cycle, half)
         for a, b in zip(a_frames, b_frames):
@@ -210,16 +255,17 @@ def shear_band_angles(positions, wall_x_m, frames_per_cycle=2, bin_m=None, reach
             u[count < min_count] = np.nan
             w[count < min_count] = np.nan
             u, w = u.reshape(nx, nz), w.reshape(nx, nz)
-            gamma = np.abs(np.gradient(u, bin_m, axis=1) + np.gradient(w, bin_m, axis=0))
+            shear = np.gradient(u, bin_m, axis=1) + np.gradient(w, bin_m, axis=0)
+            normal = np.gradient(u, bin_m, axis=0) - np.gradient(w, bin_m, axis=1)
+            gamma = np.abs(shear)
             foot = 0.5 * (wall_x_m[a] + wall_x_m[b])
             dx = xc - foot
-            cols = np.flatnonzero((dx > 0) & (dx <= reach) & np.isfinite(gamma).any(axis=1))
-            alpha = np.nan
-            if len(cols) >= 3:
-                band = zc[np.nanargmax(gamma[cols], axis=1)]
-                d = dx[cols]
-                alpha = float(np.degrees(np.arctan2(np.dot(d, band), np.dot(d, d))))
-            rows.append({"frame": a, "cycle": a // frames_per_cycle, "half": half,
-                         "alpha_strain_deg": alpha})
-    table = pd.DataFrame(rows).sort_values("frame", kind="stable")
-    return table.drop(columns="frame").reset_index(drop=True)
+            with np.errstate(invalid="ignore"):
+                sheared = np.nan_to_num(gamma).max(axis=1) > 0
+            cols = np.flatnonzero((dx > 0) & (dx <= reach) & sheared)
+            rows = np.nanargmax(gamma[cols], axis=1) if len(cols) else np.zeros(0, int)
+            grain_cell = np.full(len(start), -1)
+            grain_cell[ok] = cell
+            out.append(HalfCycleStrain(half, int(a), int(b), x_edges, z_edges, float(foot), gamma,
+                                       np.hypot(normal, shear), cols, rows, grain_cell))
+    return out

@@ -45,10 +45,20 @@ import pandas as pd
 from scipy.optimize import curve_fit
 
 CYCLE = "cycle"
+STEADY_FRACTION = 0.5
+MIN_STEADY_CYCLES = 3
 
 
 # ---------------------------------------------------------------------------------------------
 # per-cycle series of one run
+
+def steady_window(n_cycles: int, fraction: float = STEADY_FRACTION,
+                  min_cycles: int = MIN_STEADY_CYCLES) -> int:
+    """First cycle of one run's steady window: the last `fraction` of the cycles, at least
+    `min_cycles` of them (all of them if the run has fewer)."""
+    length = max(min_cycles, int(math.ceil(fraction * n_cycles)))
+    return max(0, n_cycles - length)
+
 
 def slope_per_cycle(surface: pd.DataFrame, phase_rad: float = 0.0,
                     column: str = "beta_deg") -> pd.Series:

@@ -1,8 +1,8 @@
 """The paper's observables measured on a study's runs: per run at steady state, then per setting
 (an ensemble of seeds) with standard errors, and the scaling laws the paper leaves open.
 
-A run's cycles are split into a transient and a steady window (the last `STEADY_FRACTION` of
-its cycles, at least `MIN_STEADY_CYCLES`): slope and force are averaged over the steady
+A run's cycles are split into a transient and a steady window (`analysis.physics.transient.steady_window`:
+the last half of its cycles, at least 3): slope and force are averaged over the steady
 window; the mean flow, the diffusion coefficients and the failure angles are measured on its
 frames alone. The first cycle of a run started flat gives the macroscopic angles
 (`analysis.physics.calibration`). Units SI; speeds in m per cycle, D in m^2 per cycle.
@@ -20,19 +20,9 @@ from analysis.physics import calibration, coulomb
 from analysis.physics.convection import mean_speed
 from analysis.io.h5md import Run, load
 from analysis.compute import LAYER_DIAMETERS, compute
-from analysis.physics.transient import slope_per_cycle
+from analysis.physics.transient import slope_per_cycle, steady_window
 
-STEADY_FRACTION = 0.5
-MIN_STEADY_CYCLES = 3
 REGIONS = ("wall", "surface", "bulk")
-
-
-def steady_window(n_cycles: int, fraction: float = STEADY_FRACTION,
-                  min_cycles: int = MIN_STEADY_CYCLES) -> int:
-    """First cycle of the steady window: the last `fraction` of the cycles, at least
-    `min_cycles` of them (all of them if the run has fewer)."""
-    length = max(min_cycles, int(math.ceil(fraction * n_cycles)))
-    return max(0, n_cycles - length)
 
 
 def from_cycle(run: Run, first_cycle: int) -> Run:
