@@ -166,3 +166,19 @@ def test_a_report_with_no_finished_run_says_so(tmp_path):
     assert done.returncode == 1
     assert "no finished run to report on (10 missing)" in done.stderr
     assert not (tmp_path / "r.md").exists()
+
+
+def test_the_runs_table_gives_each_settings_median_band_inertial_number(tmp_path):
+    import pandas as pd
+
+    from analysis.reports.reproduction import Doc, Measured
+
+    runs = pd.DataFrame({"setting": ["a", "a", "a", "b"], "n_grains": [500] * 4, "n_cycles": [8] * 4,
+                         "steady_from_cycle": [4] * 4, "wall_s": [60.0] * 4,
+                         "particle_steps_per_s": [9e6] * 4, "model": ["inplane"] * 4,
+                         "inertial_number_band_median": [1e-3, 2e-3, 4e-3, None]})
+    doc = Doc(Measured(runs, {}, {}, "s", "s.toml", "runs", []), tmp_path / "figures", tmp_path)
+    doc.runs_table()
+    header, _, row_a, row_b = doc.lines[2:6]
+    assert header.endswith("| inertial number in the band (median) |")
+    assert row_a.endswith("| 0.002 |") and row_b.endswith("| n/a |")

@@ -98,7 +98,8 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
     correction), roll_flux and counter_flux (`roll_fluxes`, m^2/cycle), D_xx, D_zz (+ _err) of
     the window; alpha_push_deg, alpha_pull_deg (median over the window's cycles); the
     `flow_by_region` numbers; the first cycle's calibration (`calib_*`: P_passive_rel,
-    P_active_rel, phi_from_ratio_deg); and the run's wall time and particle-steps/s."""
+    P_active_rel, phi_from_ratio_deg); inertial_number_band_median (`analysis.physics.inertial`);
+    and the run's wall time and particle-steps/s."""
     run = load(path)
     full = compute(run)
     c0 = steady_window(full.n_cycles)
@@ -121,6 +122,8 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
         **dict(zip(("roll_flux", "counter_flux"), roll_fluxes(steady.psi))),
         "wall_s": manifest.get("wall_s"), "particle_steps_per_s": manifest.get("particle_steps_per_s"),
         "n_grains": int(run.n_grains),
+        # median over the band's grains of the steady window's half cycles (full's own window is c0 on)
+        "inertial_number_band_median": full.metrics.get("inertial_number_band_median"),
     }
     for name in ("P_max_rel", "P_max_N"):
         if name in window:

@@ -614,12 +614,14 @@ class Doc:
         rows = []
         for setting, g in self.m.runs.groupby("setting", sort=False):
             wall = pd.to_numeric(g["wall_s"], errors="coerce")
+            band_i = pd.to_numeric(g.get("inertial_number_band_median", pd.Series(dtype=float)), errors="coerce")
             rows.append([setting, len(g), int(g["n_grains"].median()), int(g["n_cycles"].iloc[0]),
                          int(g["steady_from_cycle"].iloc[0]), f"{wall.median():.0f}",
-                         f"{pd.to_numeric(g['particle_steps_per_s']).median():.2g}", g["model"].iloc[0]])
+                         f"{pd.to_numeric(g['particle_steps_per_s']).median():.2g}", g["model"].iloc[0],
+                         f"{band_i.median():.2g}" if band_i.notna().any() else "n/a"])
         self.h2("The runs")
         self.table(["setting", "runs", "grains", "cycles", "steady from cycle", "median wall s",
-                    "particle-steps/s", "model"], rows)
+                    "particle-steps/s", "model", "inertial number in the band (median)"], rows)
         if self.m.missing:
             self.p(f"Not measured (not finished): {len(self.m.missing)} runs: "
                    + ", ".join(f"`{r}`" for r in self.m.missing[:12]) + (" ..." if len(self.m.missing) > 12 else ""))
