@@ -268,9 +268,12 @@ def fill_data(scene: Scene, d: Derived | None = None) -> str:
         diam = np.concatenate([diam, np.full_like(fx, gr.diameter_m)])
         types = np.concatenate([types, np.full(fx.size, dv.TYPE_FLOOR)])
     if d.rough_face_count:
-        fz = d.wall_bottom_m + (np.arange(d.rough_face_count) + 0.5) * gr.diameter_m
-        x, y, z = np.concatenate([x, np.full_like(fz, -gr.diameter_m / 2)]), np.concatenate([y, np.zeros_like(fz)]), np.concatenate([z, fz])
-        diam = np.concatenate([diam, np.full_like(fz, gr.diameter_m)])
+        # the lowest grain (`derived.face_layout`), then the column of diameter D
+        fz = np.concatenate([[d.face_bottom_z_m],
+                             d.face_column_z_m + np.arange(d.rough_face_count - 1) * gr.diameter_m])
+        fd = np.concatenate([[d.face_bottom_diameter_m], np.full(d.rough_face_count - 1, gr.diameter_m)])
+        x, y, z = np.concatenate([x, -fd / 2]), np.concatenate([y, np.zeros_like(fz)]), np.concatenate([z, fz])
+        diam = np.concatenate([diam, fd])
         types = np.concatenate([types, np.full(fz.size, dv.TYPE_BULLDOZER)])
     density = 1.5 * gr.density_kg_m3 * d.thickness_m / diam
     head = [f"LIGGGHTS data file: initial {d.fill} fill of scene {scene.name}"

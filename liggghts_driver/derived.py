@@ -22,7 +22,8 @@ CYLINDER_TURNED_END_SPHERES = 4
 CYLINDER_SETTLE_EXTRA_S = 0.1  # after the fall from the insertion region, before the first settling
 
 # in D: the mesh behind a rough face, and the wall's lower edge above a rough floor; the gap keeps
-# fixed grains out of contact with the mesh and with each other, and is too narrow for any grain
+# fixed grains out of contact with the mesh (and the face's column of D grains out of the floor
+# row), and is too narrow for any grain
 ROUGH_MESH_GAP = 1.02
 # The overlap budget (numerics.max_overlap) and the Young's modulus derived from it, see
 # `largest_contact_force`: a closed form the driver computes itself, calibrated on measured runs.
@@ -100,7 +101,10 @@ class Derived:
     turned_count: int  # cylinders: turned grains (axis along x) among fill_count inserted (0 without)
     rough_floor_x_m: tuple[float, float] | None  # centres of the first and last fixed floor grain
     rough_floor_count: int  # fixed floor grains, of diameter D, at most D apart, centred at z = D/2
-    rough_face_count: int  # grains of diameter D carried by the wall, centred at x = -D/2 (at rest)
+    rough_face_count: int  # grains carried by the wall, the lowest one included (`face_layout`)
+    face_bottom_diameter_m: float | None  # the face's lowest grain: the smallest grains' diameter
+    face_bottom_z_m: float | None  # its centre: as low as any loose grain's centre at the wall
+    face_column_z_m: float | None  # centre of the lowest grain of diameter D above it
     initial_surface_wall_m: float  # height of the initial free surface at the wall (`initial_surface`)
     wall_mesh_x_m: float  # the mesh plane at rest: 0, or behind the rough face's grains
     wall_bottom_m: float  # the wall's lower edge (its mesh and rough face): 0, or above a rough floor
@@ -290,6 +294,7 @@ def derive(scene) -> Derived:
         wall_bottom = ROUGH_MESH_GAP * D
     else:
         n_floor, floor_x, wall_bottom = 0, None, 0.0
+    face = face_layout(D, d_min, wall_bottom, n_floor, floor_x, top - d_max) if b.rough_face else None
     if scene.model.kind == "cylinders":
         spheres = cylinder_layout(scene)["spheres"]
         # inserted up to the top of the box: the time to fall from there, then a little more
@@ -314,7 +319,10 @@ def derive(scene) -> Derived:
         fill=fill, fill_count=fill_count, fill_top_m=fill_top, small_count=small_count,
         turned_count=turned_count,
         rough_floor_x_m=floor_x, rough_floor_count=n_floor,
-        rough_face_count=int((top - d_max - wall_bottom) // D) if b.rough_face else 0,
+        rough_face_count=face["count"] if face else 0,
+        face_bottom_diameter_m=face["bottom_diameter_m"] if face else None,
+        face_bottom_z_m=face["bottom_z_m"] if face else None,
+        face_column_z_m=face["column_z_m"] if face else None,
         initial_surface_wall_m=surface_wall,
         wall_mesh_x_m=-ROUGH_MESH_GAP * D if b.rough_face else 0.0, wall_bottom_m=wall_bottom,
         youngs_modulus_pa=E, youngs_modulus_source="scene" if mat.youngs_modulus_pa is not None else "overlap budget",
@@ -329,6 +337,30 @@ def initial_surface(geometry) -> tuple[float, float]:
     t = math.tan(math.radians(geometry.initial_slope_deg))
     pivot = geometry.length_m / 2 if geometry.initial_slope_pivot == "middle" else 0.0
     return geometry.height_m - pivot * t, t
+
+
+def face_layout(D: float, d_min: float, wall_bottom: float, n_floor: int, floor_x, top: float) -> dict:
+    """The grains of a rough bulldozer face, their fronts at the wall's face (x = 0 at rest).
+
+    The wall moves only along x, so a loose grain that touches a face grain below that grain's
+    centre is pressed down against the floor while the face advances: caught under a grain of
+    diameter D, a small grain is pinched (overlaps of ~30% of D, the push jammed). The lowest face
+    grain therefore has the smallest loose grains' diameter d_min and its centre as low as a loose
+    grain's centre can be: d_min / 2 on the flat floor; in a dip between two fixed grains of a rough
+    floor (spacing s), D/2 + sqrt(((D + d_min)/2)^2 - (s/2)^2), where it passes through the fixed
+    row (the deck excludes face-floor pairs). Every loose grain it meets is then pushed level or
+    upward. Above it stands a column of touching grains of diameter D, the first one touching it
+    (and clear of a rough floor's row).
+    """
+    if n_floor:
+        spacing = (floor_x[1] - floor_x[0]) / (n_floor - 1)
+        z_bottom = D / 2 + math.sqrt(((D + d_min) / 2) ** 2 - (spacing / 2) ** 2)
+    else:
+        z_bottom = d_min / 2
+    # fronts both at x = 0: centres (D - d_min)/2 apart in x, touching
+    z_column = max(z_bottom + math.sqrt(D * d_min), wall_bottom + D / 2)
+    return {"count": 1 + int((top - z_column + D / 2) // D), "bottom_diameter_m": d_min,
+            "bottom_z_m": z_bottom, "column_z_m": z_column}
 
 
 def inertial_number(scene) -> float:

@@ -125,7 +125,8 @@ class Bulldozer:
                          "cosine", doc="wall motion x(t): cosine = x0 (1 - cos wt)/2; triangle = constant speed")
     rough_face: bool = spec(None, False,
                             doc="a column of touching grains of diameter D carried by the wall, their front at its "
-                                "face (the mesh moves behind them); their friction with the pile is wall_friction_deg, "
+                                "face (the mesh moves behind them), on a lowest grain of the smallest grains' diameter "
+                                "as low as they sit, so none is pinched under the face; their friction with the pile is wall_friction_deg, "
                                 "their roughness adds to it (phi_w ~ phi); inplane and plates only")
     until_steady: bool | None = spec(None, None,
                                      doc="stop before `cycles` (then an upper bound) once the free-surface slope and "

@@ -77,12 +77,26 @@ def test_rough_face_moves_with_the_wall_and_grips_the_pile(tiny_dict, tmp_path):
     D, A = scene.grains.diameter_m, scene.bulldozer.amplitude_m
     for k, f in enumerate(face):
         assert len(f.columns["id"]) == d.rough_face_count
-        np.testing.assert_allclose(f.columns["x"], -D / 2 + (A if k % 2 else 0.0), atol=1e-9)
+        np.testing.assert_allclose(f.columns["x"] + f.columns["radius"], A if k % 2 else 0.0, atol=1e-9)
         np.testing.assert_allclose(f.columns["z"], face[0].columns["z"])
     _, smooth_d, _ = run(tiny_dict, tmp_path / "smooth", over)
     rough = pull_friction(tmp_path / "rough" / "run", d.steps_per_half_cycle)
     smooth = pull_friction(tmp_path / "smooth" / "run", smooth_d.steps_per_half_cycle)
-    assert rough > 2 * smooth
+    # 1.7 on this seed (2.9 before the face's lowest grain was lowered: part of that grip was the
+    # face pressing grains into the floor)
+    assert rough > 1.5 * smooth
+
+
+def test_rough_face_at_high_friction_pinches_no_small_grain_against_the_floor(tiny_dict, tmp_path):
+    # the setting that jammed every seed of the calibration (docs/calibration.md, "pinched"):
+    # contact and face friction 42 deg, rolling 0.3, the 3/5 mm-like mixture, a stiff material
+    over = {**MIX, "grains.fill": "random", "bulldozer.rough_face": True, "material.friction_deg": 42.0,
+            "material.wall_friction_deg": 42.0, "material.rolling_friction": 0.3,
+            "material.youngs_modulus_pa": 5e7, "bulldozer.cycles": 2, "bulldozer.amplitude_m": 0.01,
+            "bulldozer.period_s": 1.0}
+    m = run_scene(scene_from_dict(apply_overrides(tiny_dict, over)), tmp_path / "run", progress=False)
+    assert m["status"] == "done"
+    assert m["max_overlap_rel"] < 0.02
 
 
 def test_analysis_reports_the_last_frames_psi6_mean(tiny_dict, tmp_path):

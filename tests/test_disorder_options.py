@@ -116,32 +116,62 @@ def test_cylinder_mixture_inserts_the_asked_number_fraction(tiny_dict):
     assert len(cylinder_layout(scene)["sizes"]) == len(sizes)
 
 
-def test_rough_face_is_a_column_in_front_of_the_mesh(tiny_dict):
-    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.rough_face": True}))
+def first_face_contact_z(a, face, z, r):
+    """Centre height of the face grain a loose grain of radius r at height z meets first as the
+    face advances toward it along x (the face's contacts are level with its path)."""
+    fx, fz, fr = a["x"][face], a["z"][face], a["d"][face] / 2
+    reach = (fr + r) ** 2 - (z - fz) ** 2
+    touch = np.where(reach > 0, fx + np.sqrt(np.clip(reach, 0, None)), -np.inf)
+    return fz[np.argmax(touch)]
+
+
+def test_rough_face_is_a_column_in_front_of_the_mesh_on_a_grain_no_loose_grain_gets_under(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.rough_face": True, **MIX}))
     d = derive(scene)
     a = atoms(deck.fill_data(scene, d))
     face = a["type"] == TYPE_BULLDOZER
     D = scene.grains.diameter_m
     assert face.sum() == d.rough_face_count and (a["z"][face].max() + D / 2) <= d.wall_height_m
-    np.testing.assert_allclose(a["x"][face], -D / 2)
-    np.testing.assert_allclose(np.diff(np.sort(a["z"][face])), D)
-    assert min_gap(a) >= -1e-12
+    np.testing.assert_allclose(a["x"][face] + a["d"][face] / 2, 0.0, atol=1e-12)  # fronts at the face
+    lowest = np.argmin(np.where(face, a["z"], np.inf))
+    assert a["d"][lowest] == pytest.approx(d.diameter_min_m)
+    assert a["z"][lowest] == pytest.approx(d.diameter_min_m / 2)  # on the floor
+    column = np.sort(a["z"][face])[1:]
+    np.testing.assert_allclose(np.diff(column), D)
+    assert min_gap(a) >= -1e-10  # touching, to the data file's 10 digits
+    # any loose grain on the floor meets the face at or above the centre of the grain it touches:
+    # pushed level or up, never pressed into the floor
+    for diameter in np.linspace(d.diameter_min_m, d.diameter_max_m, 25):
+        assert first_face_contact_z(a, face, diameter / 2, diameter / 2) <= diameter / 2 + 1e-12
     stl_x = {float(line.split()[1]) for line in deck.wall_stl(scene, d).splitlines() if "vertex" in line}
     assert stl_x == {d.wall_mesh_x_m} and d.wall_mesh_x_m < -D  # behind the face's grains, not touching them
     text = deck.render_deck(scene, d)
     assert "fix facemove    face move variable v_facedx" in text and "delete_atoms    group cut" in text
     assert "variable        P equal -f_bulldozer[1]-c_facefx" in text
+    assert "mass(face)*9.80665)" in text and "9.81" not in text
 
 
-def test_rough_face_stands_above_a_rough_floor(tiny_dict):
-    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.rough_face": True, "geometry.rough_floor": True}))
+def test_rough_face_over_a_rough_floor_pushes_the_grains_in_its_dips_level_or_up(tiny_dict):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.rough_face": True, "geometry.rough_floor": True,
+                                                        **MIX}))
     d = derive(scene)
     a = atoms(deck.fill_data(scene, d))
     D = scene.grains.diameter_m
     face, floor = a["type"] == TYPE_BULLDOZER, a["type"] == TYPE_FLOOR
-    assert a["z"][face].min() - D / 2 == pytest.approx(d.wall_bottom_m) and d.wall_bottom_m > D
-    # over the whole stroke the face's lowest grain clears the row (fixed grains never touch)
+    spacing = np.diff(np.sort(a["x"][floor]))[0]
+    lowest = np.argmin(np.where(face, a["z"], np.inf))
+    # the lowest face grain's centre is where a smallest loose grain sits in a dip of the row
+    dip = D / 2 + np.sqrt(((D + d.diameter_min_m) / 2) ** 2 - (spacing / 2) ** 2)
+    assert a["z"][lowest] == pytest.approx(dip) and a["d"][lowest] == pytest.approx(d.diameter_min_m)
+    for diameter in np.linspace(d.diameter_min_m, d.diameter_max_m, 25):
+        z = D / 2 + np.sqrt(((D + diameter) / 2) ** 2 - (spacing / 2) ** 2)
+        assert first_face_contact_z(a, face, z, diameter / 2) <= z + 1e-12
+    # over the whole stroke the rest of the face clears the row, the mesh stays above it; the
+    # lowest grain passes through the row, whose pairs with the face are excluded
+    others = face & (np.arange(len(face)) != lowest)
+    assert d.wall_bottom_m > D
     for shift in np.linspace(0, scene.bulldozer.amplitude_m, 11):
-        dist = np.hypot(a["x"][face][:, None] + shift - a["x"][floor][None, :],
-                        a["z"][face][:, None] - a["z"][floor][None, :])
+        dist = np.hypot(a["x"][others][:, None] + shift - a["x"][floor][None, :],
+                        a["z"][others][:, None] - a["z"][floor][None, :])
         assert dist.min() > D
+    assert f"neigh_modify    exclude type {TYPE_BULLDOZER} {TYPE_FLOOR}" in deck.render_deck(scene, d)
