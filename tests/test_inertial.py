@@ -75,3 +75,22 @@ def test_band_summary_pools_the_half_cycles_of_the_steady_window():
     assert summary["inertial_number_band_median"] == pytest.approx(table.loc[later, "inertial_number"].median())
     assert summary["inertial_number_band_p90"] >= summary["inertial_number_band_median"]
     assert band_summary(None)["inertial_number_band_median"] is None
+
+
+@pytest.mark.liggghts
+def test_a_real_runs_band_inertial_number_is_recorded_and_near_the_estimate(contact_run):
+    import json
+
+    from analysis import read_analysis
+    from liggghts_driver.runfolder import MANIFEST, hdf5_path
+
+    manifest = json.loads((contact_run / MANIFEST).read_text())
+    m = manifest["metrics"]   # the analysis as the run's manifest records it
+    median, p90 = m["inertial_number_band_median"], m["inertial_number_band_p90"]
+    estimate = manifest["derived"]["inertial_number"]
+    assert m["inertial_number_estimate"] == estimate
+    assert np.isfinite(median) and 0 < median <= p90
+    assert estimate / 10 < median < 10 * estimate
+    band = read_analysis(hdf5_path(contact_run))["band_inertial"]
+    assert set(band["half"]) == {"push", "pull"} and (band["pressure_Pa"] > 0).all()
+    assert m["inertial_number_band_samples"] == np.isfinite(band["inertial_number"]).sum()
