@@ -349,7 +349,8 @@ def face_layout(D: float, d_min: float, wall_bottom: float, n_floor: int, floor_
     grain's centre can be: d_min / 2 on the flat floor; in a dip between two fixed grains of a rough
     floor (spacing s), D/2 + sqrt(((D + d_min)/2)^2 - (s/2)^2), where it passes through the fixed
     row (the deck excludes face-floor pairs). Every loose grain it meets is then pushed level or
-    upward. Above it stands a column of touching grains of diameter D, the first one touching it
+    upward. (Over a rough floor a grain pushed out of a dip can still lock against the next fixed
+    grain when the face's friction holds it from climbing: seen at 42 deg.) Above it stands a column of touching grains of diameter D, the first one touching it
     (and clear of a rough floor's row).
     """
     if n_floor:
