@@ -31,6 +31,25 @@ def fake_after(directory, manifest):
     return {"metrics": {"grains_seen": manifest["grains"], "stroke_mm": manifest["scene"]["bulldozer"]["amplitude_m"] * 1e3}}
 
 
+def lose_the_worker_once(scene, directory, *, progress=None, after=None, packing=None, profile=None):
+    """`run_scene` stand-in whose first attempt kills its worker, after writing a checkpoint of
+    cycle 1 when the scene's seed is 3 (and none otherwise); the next attempt is done."""
+    from liggghts_driver.derived import derive
+    from liggghts_driver.runfolder import checkpoint_file, write_manifest
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    if not (directory / "attempted").exists():
+        (directory / "attempted").touch()
+        if scene.model.seed == 3:
+            (directory / checkpoint_file(2 * derive(scene).steps_per_half_cycle)).touch()
+        write_manifest(directory, {"status": "running", "scene": scene.to_dict()})
+        os.kill(os.getpid(), signal.SIGKILL)
+    manifest = {"status": "done", "scene": scene.to_dict(), "previous": read_manifest(directory)}
+    write_manifest(directory, manifest)
+    return manifest
+
+
 def toml_value(v) -> str:
     if isinstance(v, dict):
         return "{" + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + "}"
@@ -129,6 +148,14 @@ def test_cluster_np_sets_every_run_and_the_example_studies_load(study_dir):
     assert {r.scene.numerics.np for r in study.runs} == {2} and study.cluster.workers == 3
     for path in sorted((ROOT / "runs" / "studies").glob("*.toml")):
         assert load_study(path).runs
+
+
+def test_batch_workers_retire_before_their_walltime_unless_it_is_too_short_to():
+    from liggghts_driver.study.cluster import worker_lifetime_s
+
+    assert worker_lifetime_s(3600) == 3600 - 180 and worker_lifetime_s(4 * 3600) == 4 * 3600 - 720
+    assert worker_lifetime_s(180) == 60
+    assert worker_lifetime_s(60) is None and worker_lifetime_s(179) is None  # killed at the walltime
 
 
 def test_summary_has_a_row_per_run_with_overrides_status_and_metrics_columns(study_dir):
@@ -236,6 +263,18 @@ def test_a_killed_worker_takes_its_liggghts_along_and_the_run_is_retried(study_d
     assert list(result.table["status"]) == ["done", "done"]
     killed = read_manifest(seen["run"])["previous_attempts"][-1]
     assert killed["status"] == "interrupted" and "ended without recording" in killed["reason"]
+
+
+def test_a_run_whose_workers_were_lost_goes_on_if_it_wrote_a_checkpoint_meanwhile(study_dir):
+    study = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [3, 5]},
+                                   cluster={"workers": 2, "retries": 0}))
+    result = run_study(study, study_dir / "runs", progress=False, runner=lose_the_worker_once)
+    rows = result.table.set_index("run_id")
+    went_on, stuck = (r.id for r in study.runs)
+    assert rows.loc[went_on, "status"] == "done"
+    previous = read_manifest(study_dir / "runs" / "s" / went_on)["previous"]
+    assert previous["status"] == "interrupted" and "checkpoint of cycle 1" in previous["reason"]
+    assert rows.loc[stuck, "status"] == "failed" and "KilledWorker" in rows.loc[stuck, "reason"]
 
 
 @pytest.mark.liggghts

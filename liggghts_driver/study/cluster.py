@@ -50,16 +50,23 @@ def open_client(spec: ClusterSpec, cores: int, n_runs: int, scheduler: str | Non
         cluster.close()
 
 
+def worker_lifetime_s(walltime: int) -> int | None:
+    """Seconds after which a batch worker retires, a little before its job's walltime; None for a
+    walltime under 3 minutes, too short to retire before it: the batch system's kill at the
+    walltime ends the worker then."""
+    lifetime = walltime - max(120, walltime // 20)
+    return lifetime if lifetime >= 60 else None
+
+
 def _batch_cluster(spec: ClusterSpec, cores: int, log_directory: Path | None, dashboard: str | None = None):
     """SLURM or PBS jobs of one worker process with one thread each, asking for `cores` CPUs."""
     import dask_jobqueue
 
-    walltime = walltime_s(spec.walltime)
-    lifetime = max(60, walltime - max(120, walltime // 20))  # retire before the batch system kills the job
+    lifetime = worker_lifetime_s(walltime_s(spec.walltime))
     memory = spec.memory or "2GB"
     kw = dict(cores=1, processes=1, memory=memory, walltime=spec.walltime, account=spec.account,
               queue=spec.queue, interface=spec.interface, python=sys.executable, job_name="embankment",
-              worker_extra_args=["--lifetime", f"{lifetime}s"],
+              worker_extra_args=["--lifetime", f"{lifetime}s"] if lifetime else [],
               log_directory=str(log_directory) if log_directory else None,
               **({"scheduler_options": {"dashboard_address": dashboard}} if dashboard else {}))
     if spec.kind == "slurm":

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .. import checkpoints
+from ..derived import derive
 from ..runfolder import SETTLED_FILE, read_manifest
 from ..runner import scene_hash
 from .cluster import open_client
@@ -185,16 +187,22 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
 
     token = uuid.uuid4().hex
     in_flight: dict = {}  # future -> StudyRun
+    submitted: dict[str, tuple[Path | None, int]] = {}  # run id -> packing, last checkpoint step then
     batch = cluster is not None and study.cluster.kind != "local"
     client.subscribe_topic(f"embankment-study-{token}", progress.on_event)
 
+    def submit_run(run: StudyRun, packing: Path | None) -> None:
+        again = run.id in submitted
+        fut = client.submit(execute_run, run.id, run.scene, str(study_dir / run.id),
+                            str(packing) if packing else None, token, after, runner,
+                            key=f"embankment-{run.id}-{token[:8]}" + (f"-{uuid.uuid4().hex[:6]}" if again else ""),
+                            pure=False, retries=study.cluster.retries, priority=0 if packing else 1)
+        in_flight[fut] = run
+        submitted[run.id] = (packing, _last_checkpoint(study_dir / run.id))
+
     def submit():
         for run, packing in schedule.pop_ready():
-            fut = client.submit(execute_run, run.id, run.scene, str(study_dir / run.id),
-                                str(packing) if packing else None, token, after, runner,
-                                key=f"embankment-{run.id}-{token[:8]}", pure=False,
-                                retries=study.cluster.retries, priority=0 if packing else 1)
-            in_flight[fut] = run
+            submit_run(run, packing)
 
     try:
         submit()
@@ -206,6 +214,11 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
                 done = ()
             for fut in done:
                 run = in_flight.pop(fut)
+                packing, since = submitted[run.id]
+                if _lost_after_progress(fut, run, study_dir / run.id, since):
+                    progress.running.discard(run.id)
+                    submit_run(run, packing)
+                    continue
                 status, reason = _outcome(fut, run, study_dir)
                 progress.finished(run, status, reason)
                 schedule.finished(run, study_dir / run.id / SETTLED_FILE if status == "done" else None)
@@ -217,6 +230,30 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
     except KeyboardInterrupt:
         _stop(client, token, in_flight, progress.started, schedule, study_dir)
         raise
+
+
+def _last_checkpoint(directory: Path) -> int:
+    steps = checkpoints.kept(directory)
+    return steps[-1] if steps else -1
+
+
+def _lost_after_progress(fut, run: StudyRun, directory: Path, since: int) -> bool:
+    """Whether a task whose workers were lost more often than `retries` allows (KilledWorker) had
+    its run write a checkpoint past step `since` meanwhile, as a run longer than a few batch-job
+    walltimes does: it goes on then, and its folder says why its attempt ended."""
+    from distributed import KilledWorker
+
+    if fut.status != "error" or not isinstance(fut.exception(), KilledWorker):
+        return False
+    step = _last_checkpoint(directory)
+    if step <= since:
+        return False
+    m = read_manifest(directory)
+    if m and m.get("status") == "running":
+        cycle = step // checkpoints.steps_per_cycle(derive(run.scene))
+        record_outcome(directory, run.scene, "interrupted", "its worker was lost (e.g. its batch job reached "
+                       f"its walltime); submitted again, to go on from its checkpoint of cycle {cycle}")
+    return True
 
 
 def _outcome(fut, run: StudyRun, study_dir: Path) -> tuple[str, str | None]:
