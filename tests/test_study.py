@@ -50,6 +50,14 @@ def lose_the_worker_once(scene, directory, *, progress=None, after=None, packing
     return manifest
 
 
+def done_under_the_folder_lock(scene, directory, **kwargs):
+    """`run_scene` stand-in: takes the run folder's lock (RunFolderBusy if held) and is done."""
+    from liggghts_driver.runfolder import run_lock
+
+    with run_lock(directory):
+        return {"status": "done"}
+
+
 def toml_value(v) -> str:
     if isinstance(v, dict):
         return "{" + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + "}"
@@ -275,6 +283,28 @@ def test_a_run_whose_workers_were_lost_goes_on_if_it_wrote_a_checkpoint_meanwhil
     previous = read_manifest(study_dir / "runs" / "s" / went_on)["previous"]
     assert previous["status"] == "interrupted" and "checkpoint of cycle 1" in previous["reason"]
     assert rows.loc[stuck, "status"] == "failed" and "KilledWorker" in rows.loc[stuck, "reason"]
+
+
+def test_a_task_moved_off_a_retiring_worker_waits_for_the_earlier_attempt_to_free_the_folder(tmp_path, tiny_dict):
+    from liggghts_driver.runfolder import run_lock
+    from liggghts_driver.scene import scene_from_dict
+    from liggghts_driver.study.worker import execute_run
+
+    run = tmp_path / "run"
+    held = threading.Event()
+
+    def earlier_attempt():
+        with run_lock(run):
+            held.set()
+            time.sleep(1.5)
+
+    holder = threading.Thread(target=earlier_attempt)
+    holder.start()
+    held.wait()
+    t0 = time.monotonic()
+    out = execute_run("r", scene_from_dict(tiny_dict), str(run), None, "t", runner=done_under_the_folder_lock)
+    holder.join()
+    assert out["status"] == "done" and time.monotonic() - t0 > 1
 
 
 @pytest.mark.liggghts

@@ -14,10 +14,11 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from ..errors import EmbankmentError, LiggghtsFailed, PostProcessError, RunInterrupted
-from ..runfolder import MANIFEST, PID_FILE, read_manifest, write_json_atomic
+from ..runfolder import MANIFEST, PID_FILE, is_locked, read_manifest, write_json_atomic
 from ..runner import Profile, packing_key, run_scene, scene_hash
 from ..scene import Scene
 
+FOLDER_WAIT_S = 120.0  # Dask closes a retiring worker within its close timeouts (30 s each)
 _ACTIVE: dict[str, set[str]] = {}   # study token -> run folders being run in this worker process
 _STOPPED: set[str] = set()
 _LOCK = threading.Lock()
@@ -50,6 +51,7 @@ def execute_run(run_id: str, scene: Scene, directory: str, packing: str | None, 
     with _LOCK:
         _ACTIVE.setdefault(token, set()).add(str(directory))
     try:
+        _wait_for_folder(directory)
         manifest = (runner or run_scene)(scene, directory, progress=False, after=after, packing=packing,
                                          profile=GuardedProfile(token=token))
         return {"run_id": run_id, "status": manifest["status"], "reason": None}
@@ -71,6 +73,15 @@ def execute_run(run_id: str, scene: Scene, directory: str, packing: str | None, 
         with _LOCK:
             _ACTIVE.get(token, set()).discard(str(directory))
         _event(token, {"run": run_id, "state": "finished"})
+
+
+def _wait_for_folder(directory: Path, limit_s: float = FOLDER_WAIT_S) -> None:
+    """A task taken from a retiring worker (its `--lifetime` reached) starts elsewhere at once, while
+    the earlier attempt's LIGGGHTS runs on until Dask closes that worker: wait for the run folder's
+    lock, for `limit_s` at most (`run_scene` then says who holds it)."""
+    t0 = time.monotonic()
+    while is_locked(directory) and time.monotonic() - t0 < limit_s:
+        time.sleep(0.5)
 
 
 def _event(token: str, msg: dict) -> None:
