@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -429,6 +430,8 @@ SchedulerType=sched/backfill
 SelectType=select/cons_tres
 SelectTypeParameters=CR_Core_Memory
 ReturnToService=2
+KillWait=5
+OverTimeLimit=0
 StateSaveLocation={d / 'state'}
 SlurmdSpoolDir={d / 'spool'}
 SlurmctldPidFile={d / 'slurmctld.pid'}
@@ -480,6 +483,44 @@ def test_a_study_runs_through_slurm_batch_jobs(study_dir, slurm, monkeypatch):
     assert list(result.table["packing_reused"]) == [False, True]
     logs = [p.read_text(errors="replace") for p in (study_dir / "runs" / "s" / "jobs").glob("*.err")]
     assert any("Registered to" in text for text in logs), "no worker ran as a SLURM job"
+    _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
+              "the worker jobs were not cancelled with the cluster")
+
+
+# About 2 minutes of LIGGGHTS on one core, a checkpoint every cycle (some 6 s)
+WALLTIME_PILE = {"geometry.length_m": 0.16, "geometry.height_m": 0.05, "grains.diameter_m": 0.004,
+                 "material.youngs_modulus_pa": 2e7, "bulldozer.period_s": 1.0, "bulldozer.cycles": 20,
+                 "numerics.checkpoint_every_cycles": 1}
+
+
+@pytest.mark.liggghts
+def test_a_run_longer_than_its_slurm_jobs_walltime_goes_on_from_its_checkpoint_in_a_new_job(study_dir, slurm,
+                                                                                             tiny_dict):
+    from analysis.io.dumps import iter_frames
+    from liggghts_driver.derived import derive
+    from liggghts_driver.scene import apply_overrides
+
+    write_scene(study_dir / "pile.toml", apply_overrides(tiny_dict, WALLTIME_PILE))
+    # retries = 0: every walltime kill is a lost worker the study itself must get past
+    study = load_study(write_study(study_dir / "s.toml", base="pile.toml",
+                                   cluster={"kind": "slurm", "workers": 1, "memory": "1GB", "walltime": "00:01:00",
+                                            "interface": "lo", "retries": 0}))
+    result = run_study(study, study_dir / "runs", after=None, progress=False)
+    run = study_dir / "runs" / "s" / study.runs[0].id
+    m = read_manifest(run)
+    assert list(result.table["status"]) == ["done"], result.table["reason"][0]
+    jobs = sorted((study_dir / "runs" / "s" / "jobs").glob("*.err"))
+    killed = [p for p in jobs if "DUE TO TIME LIMIT" in p.read_text(errors="replace")]
+    assert killed and len(jobs) > len(killed), [p.name for p in jobs]
+    attempts = m["previous_attempts"]
+    assert attempts and all(a["status"] == "interrupted" and "walltime" in a["reason"] for a in attempts)
+    assert m["resumed_from_cycle"] > 0
+    d = derive(study.runs[0].scene)
+    frames = list(iter_frames(run / "strobe.dump"))
+    assert [f.step for f in frames] == list(range(0, d.cycle_steps + 1, d.steps_per_half_cycle))
+    assert all(len(f.columns["id"]) == m["grains"] for f in frames)
+    steps = np.loadtxt(run / "wall_force.txt", comments="#")[:, 0].astype(int)
+    np.testing.assert_array_equal(steps, np.arange(1, len(steps) + 1) * d.steps_per_force_sample)
     _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
               "the worker jobs were not cancelled with the cluster")
 
