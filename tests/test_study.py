@@ -34,17 +34,17 @@ def fake_after(directory, manifest):
 
 def lose_the_worker_once(scene, directory, *, progress=None, after=None, packing=None, profile=None):
     """`run_scene` stand-in whose first attempt kills its worker, after writing a checkpoint of
-    cycle 1 when the scene's seed is 3 (and none otherwise); the next attempt is done."""
+    cycle 1 when the scene's seed is 3 (none for seed 5); the next attempt, or any of seed 7, is done."""
     from liggghts_driver.derived import derive
     from liggghts_driver.runfolder import checkpoint_file, write_manifest
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    if not (directory / "attempted").exists():
+    if scene.model.seed != 7 and not (directory / "attempted").exists():
         (directory / "attempted").touch()
         if scene.model.seed == 3:
             (directory / checkpoint_file(2 * derive(scene).steps_per_half_cycle)).touch()
-        write_manifest(directory, {"status": "running", "scene": scene.to_dict()})
+        write_manifest(directory, {"status": "running", "scene": scene.to_dict(), "started": time.time()})
         os.kill(os.getpid(), signal.SIGKILL)
     manifest = {"status": "done", "scene": scene.to_dict(), "previous": read_manifest(directory)}
     write_manifest(directory, manifest)
@@ -274,13 +274,14 @@ def test_a_killed_worker_takes_its_liggghts_along_and_the_run_is_retried(study_d
     assert killed["status"] == "interrupted" and "ended without recording" in killed["reason"]
 
 
-def test_a_run_whose_workers_were_lost_goes_on_if_it_wrote_a_checkpoint_meanwhile(study_dir):
-    study = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [3, 5]},
-                                   cluster={"workers": 2, "retries": 0}))
+def test_a_run_whose_workers_were_lost_goes_on_if_it_wrote_a_checkpoint_meanwhile_or_never_started(study_dir):
+    # one worker: Dask gives it the next run (seed 7) while the first runs, and charges both with its loss
+    study = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [3, 7, 5]},
+                                   cluster={"workers": 1, "retries": 0}))
     result = run_study(study, study_dir / "runs", progress=False, runner=lose_the_worker_once)
     rows = result.table.set_index("run_id")
-    went_on, stuck = (r.id for r in study.runs)
-    assert rows.loc[went_on, "status"] == "done"
+    went_on, waited, stuck = (r.id for r in study.runs)
+    assert rows.loc[went_on, "status"] == "done" and rows.loc[waited, "status"] == "done"
     previous = read_manifest(study_dir / "runs" / "s" / went_on)["previous"]
     assert previous["status"] == "interrupted" and "checkpoint of cycle 1" in previous["reason"]
     assert rows.loc[stuck, "status"] == "failed" and "KilledWorker" in rows.loc[stuck, "reason"]

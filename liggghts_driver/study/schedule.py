@@ -187,18 +187,20 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
 
     token = uuid.uuid4().hex
     in_flight: dict = {}  # future -> StudyRun
-    submitted: dict[str, tuple[Path | None, int]] = {}  # run id -> packing, last checkpoint step then
+    submitted: dict[str, _Submitted] = {}
     batch = cluster is not None and study.cluster.kind != "local"
     client.subscribe_topic(f"embankment-study-{token}", progress.on_event)
 
     def submit_run(run: StudyRun, packing: Path | None) -> None:
-        again = run.id in submitted
+        before = submitted.get(run.id)
         fut = client.submit(execute_run, run.id, run.scene, str(study_dir / run.id),
                             str(packing) if packing else None, token, after, runner,
-                            key=f"embankment-{run.id}-{token[:8]}" + (f"-{uuid.uuid4().hex[:6]}" if again else ""),
+                            key=f"embankment-{run.id}-{token[:8]}" + (f"-{uuid.uuid4().hex[:6]}" if before else ""),
                             pure=False, retries=study.cluster.retries, priority=0 if packing else 1)
         in_flight[fut] = run
-        submitted[run.id] = (packing, _last_checkpoint(study_dir / run.id))
+        m = read_manifest(study_dir / run.id) or {}
+        unstarted = before.unstarted + 1 if before and m.get("started") == before.started else 0
+        submitted[run.id] = _Submitted(packing, _last_checkpoint(study_dir / run.id), m.get("started"), unstarted)
 
     def submit():
         for run, packing in schedule.pop_ready():
@@ -214,10 +216,9 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
                 done = ()
             for fut in done:
                 run = in_flight.pop(fut)
-                packing, since = submitted[run.id]
-                if _lost_after_progress(fut, run, study_dir / run.id, since):
+                if _goes_on_after_loss(fut, run, study_dir / run.id, submitted[run.id]):
                     progress.running.discard(run.id)
-                    submit_run(run, packing)
+                    submit_run(run, submitted[run.id].packing)
                     continue
                 status, reason = _outcome(fut, run, study_dir)
                 progress.finished(run, status, reason)
@@ -232,24 +233,40 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
         raise
 
 
+@dataclass(frozen=True)
+class _Submitted:
+    """A run's task as submitted: its packing, its folder's last checkpoint step and the start of
+    its last attempt then, and how many submissions before it were lost before they started."""
+
+    packing: Path | None
+    checkpoint: int
+    started: str | None
+    unstarted: int
+
+
+UNSTARTED_LOSSES = 5  # a run lost this often in a row before it started fails (workers die on it)
+
+
 def _last_checkpoint(directory: Path) -> int:
     steps = checkpoints.kept(directory)
     return steps[-1] if steps else -1
 
 
-def _lost_after_progress(fut, run: StudyRun, directory: Path, since: int) -> bool:
-    """Whether a task whose workers were lost more often than `retries` allows (KilledWorker) had
-    its run write a checkpoint past step `since` meanwhile, as a run longer than a few batch-job
-    walltimes does: it goes on then, and its folder says why its attempt ended."""
+def _goes_on_after_loss(fut, run: StudyRun, directory: Path, sub: _Submitted) -> bool:
+    """Whether a task whose workers were lost more often than `retries` allows (KilledWorker) is
+    submitted again: when its run wrote a checkpoint meanwhile (as a run longer than a few batch
+    walltimes does), or never started (it waited on a worker that died running another run)."""
     from distributed import KilledWorker
 
     if fut.status != "error" or not isinstance(fut.exception(), KilledWorker):
         return False
+    m = read_manifest(directory) or {}
+    if m.get("started") == sub.started:
+        return sub.unstarted < UNSTARTED_LOSSES
     step = _last_checkpoint(directory)
-    if step <= since:
+    if step <= sub.checkpoint:
         return False
-    m = read_manifest(directory)
-    if m and m.get("status") == "running":
+    if m.get("status") == "running":
         cycle = step // checkpoints.steps_per_cycle(derive(run.scene))
         record_outcome(directory, run.scene, "interrupted", "its worker was lost (e.g. its batch job reached "
                        f"its walltime); submitted again, to go on from its checkpoint of cycle {cycle}")
