@@ -48,10 +48,11 @@ def execute_run(run_id: str, scene: Scene, directory: str, packing: str | None, 
     only what is worth retrying (a lost worker, an unexpected exception)."""
     directory = Path(directory)
     _event(token, {"run": run_id, "state": "started"})
-    with _LOCK:
-        _ACTIVE.setdefault(token, set()).add(str(directory))
     try:
-        _wait_for_folder(directory)
+        # before this worker claims the folder: its pid file may name the earlier attempt's LIGGGHTS
+        _wait_for_folder(directory, token)
+        with _LOCK:
+            _ACTIVE.setdefault(token, set()).add(str(directory))
         manifest = (runner or run_scene)(scene, directory, progress=False, after=after, packing=packing,
                                          profile=GuardedProfile(token=token))
         return {"run_id": run_id, "status": manifest["status"], "reason": None}
@@ -75,12 +76,12 @@ def execute_run(run_id: str, scene: Scene, directory: str, packing: str | None, 
         _event(token, {"run": run_id, "state": "finished"})
 
 
-def _wait_for_folder(directory: Path, limit_s: float = FOLDER_WAIT_S) -> None:
+def _wait_for_folder(directory: Path, token: str, limit_s: float = FOLDER_WAIT_S) -> None:
     """A task taken from a retiring worker (its `--lifetime` reached) starts elsewhere at once, while
     the earlier attempt's LIGGGHTS runs on until Dask closes that worker: wait for the run folder's
-    lock, for `limit_s` at most (`run_scene` then says who holds it)."""
+    lock, for `limit_s` at most (`run_scene` then says who holds it), or until the study stops."""
     t0 = time.monotonic()
-    while is_locked(directory) and time.monotonic() - t0 < limit_s:
+    while is_locked(directory) and token not in _STOPPED and time.monotonic() - t0 < limit_s:
         time.sleep(0.5)
 
 
