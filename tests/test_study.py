@@ -522,6 +522,7 @@ def test_a_run_longer_than_its_slurm_jobs_walltime_goes_on_from_its_checkpoint_i
     assert all(len(f.columns["id"]) == m["grains"] for f in frames)
     steps = np.loadtxt(run / "wall_force.txt", comments="#")[:, 0].astype(int)
     np.testing.assert_array_equal(steps, np.arange(1, len(steps) + 1) * d.steps_per_force_sample)
+    assert steps[-1] == d.cycle_steps
     _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
               "the worker jobs were not cancelled with the cluster")
 
