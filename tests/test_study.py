@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -29,6 +30,33 @@ ROOT = Path(__file__).resolve().parents[1]
 def fake_after(directory, manifest):
     """Post-processing stand-in: metrics from the manifest, so the summary has metrics columns."""
     return {"metrics": {"grains_seen": manifest["grains"], "stroke_mm": manifest["scene"]["bulldozer"]["amplitude_m"] * 1e3}}
+
+
+def lose_the_worker_once(scene, directory, *, progress=None, after=None, packing=None, profile=None):
+    """`run_scene` stand-in whose first attempt kills its worker, after writing a checkpoint of
+    cycle 1 when the scene's seed is 3 (none for seed 5); the next attempt, or any of seed 7, is done."""
+    from liggghts_driver.derived import derive
+    from liggghts_driver.runfolder import checkpoint_file, write_manifest
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    if scene.model.seed != 7 and not (directory / "attempted").exists():
+        (directory / "attempted").touch()
+        if scene.model.seed == 3:
+            (directory / checkpoint_file(2 * derive(scene).steps_per_half_cycle)).touch()
+        write_manifest(directory, {"status": "running", "scene": scene.to_dict(), "started": time.time()})
+        os.kill(os.getpid(), signal.SIGKILL)
+    manifest = {"status": "done", "scene": scene.to_dict(), "previous": read_manifest(directory)}
+    write_manifest(directory, manifest)
+    return manifest
+
+
+def done_under_the_folder_lock(scene, directory, **kwargs):
+    """`run_scene` stand-in: takes the run folder's lock (RunFolderBusy if held) and is done."""
+    from liggghts_driver.runfolder import run_lock
+
+    with run_lock(directory):
+        return {"status": "done"}
 
 
 def toml_value(v) -> str:
@@ -129,6 +157,14 @@ def test_cluster_np_sets_every_run_and_the_example_studies_load(study_dir):
     assert {r.scene.numerics.np for r in study.runs} == {2} and study.cluster.workers == 3
     for path in sorted((ROOT / "runs" / "studies").glob("*.toml")):
         assert load_study(path).runs
+
+
+def test_batch_workers_retire_before_their_walltime_unless_it_is_too_short_to():
+    from liggghts_driver.study.cluster import worker_lifetime_s
+
+    assert worker_lifetime_s(3600) == 3600 - 180 and worker_lifetime_s(4 * 3600) == 4 * 3600 - 720
+    assert worker_lifetime_s(180) == 60
+    assert worker_lifetime_s(60) is None and worker_lifetime_s(179) is None  # killed at the walltime
 
 
 def test_summary_has_a_row_per_run_with_overrides_status_and_metrics_columns(study_dir):
@@ -236,6 +272,41 @@ def test_a_killed_worker_takes_its_liggghts_along_and_the_run_is_retried(study_d
     assert list(result.table["status"]) == ["done", "done"]
     killed = read_manifest(seen["run"])["previous_attempts"][-1]
     assert killed["status"] == "interrupted" and "ended without recording" in killed["reason"]
+
+
+def test_a_run_whose_workers_were_lost_goes_on_if_it_wrote_a_checkpoint_meanwhile_or_never_started(study_dir):
+    # one worker: Dask gives it the next run (seed 7) while the first runs, and charges both with its loss
+    study = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [3, 7, 5]},
+                                   cluster={"workers": 1, "retries": 0}))
+    result = run_study(study, study_dir / "runs", progress=False, runner=lose_the_worker_once)
+    rows = result.table.set_index("run_id")
+    went_on, waited, stuck = (r.id for r in study.runs)
+    assert rows.loc[went_on, "status"] == "done" and rows.loc[waited, "status"] == "done"
+    previous = read_manifest(study_dir / "runs" / "s" / went_on)["previous"]
+    assert previous["status"] == "interrupted" and "checkpoint of cycle 1" in previous["reason"]
+    assert rows.loc[stuck, "status"] == "failed" and "KilledWorker" in rows.loc[stuck, "reason"]
+
+
+def test_a_task_moved_off_a_retiring_worker_waits_for_the_earlier_attempt_to_free_the_folder(tmp_path, tiny_dict):
+    from liggghts_driver.runfolder import run_lock
+    from liggghts_driver.scene import scene_from_dict
+    from liggghts_driver.study.worker import execute_run
+
+    run = tmp_path / "run"
+    held = threading.Event()
+
+    def earlier_attempt():
+        with run_lock(run):
+            held.set()
+            time.sleep(1.5)
+
+    holder = threading.Thread(target=earlier_attempt)
+    holder.start()
+    held.wait()
+    t0 = time.monotonic()
+    out = execute_run("r", scene_from_dict(tiny_dict), str(run), None, "t", runner=done_under_the_folder_lock)
+    holder.join()
+    assert out["status"] == "done" and time.monotonic() - t0 > 1
 
 
 @pytest.mark.liggghts
@@ -360,6 +431,8 @@ SchedulerType=sched/backfill
 SelectType=select/cons_tres
 SelectTypeParameters=CR_Core_Memory
 ReturnToService=2
+KillWait=5
+OverTimeLimit=0
 StateSaveLocation={d / 'state'}
 SlurmdSpoolDir={d / 'spool'}
 SlurmctldPidFile={d / 'slurmctld.pid'}
@@ -411,6 +484,45 @@ def test_a_study_runs_through_slurm_batch_jobs(study_dir, slurm, monkeypatch):
     assert list(result.table["packing_reused"]) == [False, True]
     logs = [p.read_text(errors="replace") for p in (study_dir / "runs" / "s" / "jobs").glob("*.err")]
     assert any("Registered to" in text for text in logs), "no worker ran as a SLURM job"
+    _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
+              "the worker jobs were not cancelled with the cluster")
+
+
+# About 2 minutes of LIGGGHTS on one core, a checkpoint every cycle (some 6 s)
+WALLTIME_PILE = {"geometry.length_m": 0.16, "geometry.height_m": 0.05, "grains.diameter_m": 0.004,
+                 "material.youngs_modulus_pa": 2e7, "bulldozer.period_s": 1.0, "bulldozer.cycles": 20,
+                 "numerics.checkpoint_every_cycles": 1}
+
+
+@pytest.mark.liggghts
+def test_a_run_longer_than_its_slurm_jobs_walltime_goes_on_from_its_checkpoint_in_a_new_job(study_dir, slurm,
+                                                                                             tiny_dict):
+    from analysis.io.dumps import iter_frames
+    from liggghts_driver.derived import derive
+    from liggghts_driver.scene import apply_overrides
+
+    write_scene(study_dir / "pile.toml", apply_overrides(tiny_dict, WALLTIME_PILE))
+    # retries = 0: every walltime kill is a lost worker the study itself must get past
+    study = load_study(write_study(study_dir / "s.toml", base="pile.toml",
+                                   cluster={"kind": "slurm", "workers": 1, "memory": "1GB", "walltime": "00:01:00",
+                                            "interface": "lo", "retries": 0}))
+    result = run_study(study, study_dir / "runs", after=None, progress=False)
+    run = study_dir / "runs" / "s" / study.runs[0].id
+    m = read_manifest(run)
+    assert list(result.table["status"]) == ["done"], result.table["reason"][0]
+    jobs = sorted((study_dir / "runs" / "s" / "jobs").glob("*.err"))
+    killed = [p for p in jobs if "DUE TO TIME LIMIT" in p.read_text(errors="replace")]
+    assert killed and len(jobs) > len(killed), [p.name for p in jobs]
+    attempts = m["previous_attempts"]
+    assert attempts and all(a["status"] == "interrupted" and "walltime" in a["reason"] for a in attempts)
+    assert m["resumed_from_cycle"] > 0
+    d = derive(study.runs[0].scene)
+    frames = list(iter_frames(run / "strobe.dump"))
+    assert [f.step for f in frames] == list(range(0, d.cycle_steps + 1, d.steps_per_half_cycle))
+    assert all(len(f.columns["id"]) == m["grains"] for f in frames)
+    steps = np.loadtxt(run / "wall_force.txt", comments="#")[:, 0].astype(int)
+    np.testing.assert_array_equal(steps, np.arange(1, len(steps) + 1) * d.steps_per_force_sample)
+    assert steps[-1] == d.cycle_steps
     _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
               "the worker jobs were not cancelled with the cluster")
 
