@@ -1,7 +1,9 @@
 """The calibration of the demo pile: first-cycle phi and phi_w for several contact settings, and
 phi against the stroke. (a) Runs the plan below (one-cycle runs of runs/demo.toml, one per seed,
 through liggghts_driver.flows.calibrate.measure_angles), skipping every (setting, seed) whose
-result file exists; each result is a small JSON file under runs/results/calibration/.
+result file exists; each result is a small JSON file under runs/results/calibration/ (those of the
+first rough face, whose lowest grain could pinch a small one against the floor, are kept in
+face-v1/ and left out of the tables).
 (b) Regenerates the tables of docs/calibration.md from those files alone.
 
     .venv/bin/python bench/calibration_table.py run [--jobs 2] [--only NAME ...] [--runs /tmp/calib-runs]
@@ -55,7 +57,7 @@ PLAN: dict[str, tuple[dict, list[int], str]] = {
                                    [1, 2, 3, 4], "friction"),
     "mu0.9-roll0.3-rough-wall42": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
                                     "material.wall_friction_deg": MU09, "bulldozer.rough_face": True},
-                                   [1, 2, 3, 4], "friction"),
+                                   EIGHT, "friction"),
     # phi against the stroke, base material (10 mm is the `base` setting)
     "stroke5": ({"bulldozer.amplitude_m": 0.005}, [1, 2, 3, 4], "stroke"),
     "stroke15": ({"bulldozer.amplitude_m": 0.015}, [1, 2, 3, 4], "stroke"),
