@@ -23,9 +23,10 @@ from pathlib import Path
 
 from . import checkpoints, deck, provenance
 from .derived import Derived, derive
-from .errors import (EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunFolderBusy,
-                     RunInterrupted, UsageError)
+from .errors import (EmbankmentError, InvalidInput, LiggghtsFailed, LiggghtsNotFound, PostProcessError,
+                     RunFolderBusy, RunInterrupted, UsageError)
 from .progress import LogWatcher
+from .scene import scene_from_dict
 from .runfolder import (DECK_FILE, FILL_FILE, FORCE_FILE, LOG_FILE, MANIFEST, PACKING_FILE, PID_FILE,
                         SCENE_FILE, SCREEN_FILE, SETTLED_FILE, WALL_STL, atomic_path, forced_restart_files,
                         hdf5_path, output_files, pid_alive, read_manifest, remove_stale_temporaries,
@@ -63,15 +64,28 @@ def _now() -> str:
 
 
 def scene_hash(scene) -> str:
-    text = json.dumps(scene.to_dict(), sort_keys=True)
+    """sha256 of what the scene states (`Scene.stated`): options added later with a default do not
+    change it, so run folders and result files keep their names across versions."""
+    text = json.dumps(scene.stated(), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def same_scene(manifest: dict, scene) -> bool:
+    """Whether a run folder's manifest was written for this scene: by its hash, or, for a folder
+    of an earlier version (whose hash covered every field), by what its recorded scene states."""
+    if manifest.get("scene_sha256") == scene_hash(scene):
+        return True
+    try:
+        return scene_from_dict(manifest["scene"]).stated() == scene.stated()
+    except (KeyError, TypeError, InvalidInput):  # no scene, or one this version no longer reads
+        return False
 
 
 def packing_key(scene) -> str:
     """Hash of what the filled and settled pile depends on: runs with the same key can share it."""
-    d = scene.to_dict()
-    numerics = {k: v for k, v in d["numerics"].items() if k in ("rayleigh_fraction", "timestep_s", "settle_s")}
-    part = {k: d[k] for k in ("geometry", "grains", "material", "model")} | {"numerics": numerics}
+    d = scene.stated()
+    numerics = {k: v for k, v in d.get("numerics", {}).items() if k in ("rayleigh_fraction", "timestep_s", "settle_s")}
+    part = {k: d.get(k, {}) for k in ("geometry", "grains", "material", "model")} | {"numerics": numerics}
     return hashlib.sha256(json.dumps(part, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -362,7 +376,7 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
     old = read_manifest(directory)
     plan = checkpoints.plan_run(scene, d, directory, old, from_scratch=from_scratch or force)
     if old and not force and plan.mode != "extend":
-        if old.get("scene_sha256") != shash and old.get("status") == "done":
+        if not same_scene(old, scene) and old.get("status") == "done":
             raise EmbankmentError(f"{directory} holds a finished run of a different scene: "
                                   "use --force to replace it, or another --out")
         if old.get("status") == "done":

@@ -219,6 +219,21 @@ class Scene:
             del d["lid"]
         return _drop_none(d)
 
+    def stated(self) -> dict[str, Any]:
+        """The scene as its file needs to state it: every field that differs from its default
+        (the tables the file must have are kept even when empty). A new option with a default
+        leaves this, and the run ids hashed from it, unchanged."""
+        out: dict[str, Any] = {"name": self.name}
+        for name in TABLES:
+            table = getattr(self, name)
+            if table is None:
+                continue
+            kept = {f.name: getattr(table, f.name) for f in dataclasses.fields(table)
+                    if not _is_default(f, getattr(table, f.name))}
+            if kept or name in REQUIRED_TABLES:
+                out[name] = kept
+        return out
+
     def replace(self, **changes) -> "Scene":
         return dataclasses.replace(self, **changes)
 
@@ -227,6 +242,14 @@ TABLES = {"geometry": Geometry, "grains": Grains, "material": Material, "bulldoz
           "lid": Lid, "model": Model, "numerics": Numerics, "output": Output}
 REQUIRED_TABLES = ("geometry", "grains", "material", "bulldozer")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+
+
+def _is_default(f: dataclasses.Field, value) -> bool:
+    if f.default is not dataclasses.MISSING:
+        return value == f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return value == f.default_factory()
+    return False
 
 
 def _drop_none(d):

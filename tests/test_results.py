@@ -126,3 +126,63 @@ def test_figure_data_goes_through_json_and_back_to_1_um():
     assert np.isnan(back.field.u[0, 0]) and back.field.x_edges.tolist() == pytest.approx(res.field.x_edges.tolist())
     np.testing.assert_allclose(back.push.count, res.push.count)
     assert back.tracks["x_m"].tolist() == pytest.approx([0.01, 0.012346], abs=1e-9)
+
+
+# ------------------------------------------------------------------ ids of an earlier version
+
+def _earlier_id(run):
+    """The id an earlier version gave the run: the hash covered every field, defaults included,
+    of a scene that did not have the options added since (here: the initial slope's pivot)."""
+    import hashlib
+
+    d = run.scene.to_dict()
+    del d["geometry"]["initial_slope_pivot"]
+    return run.id.rsplit("-", 1)[0] + "-" + hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:10], d
+
+
+def test_a_new_option_with_a_default_keeps_the_run_ids(study, tiny_dict, tmp_path):
+    from liggghts_driver.scene import scene_from_dict
+
+    scene = study.runs[0].scene
+    assert scene.stated() == scene_from_dict(scene.stated()).stated()
+    assert "initial_slope_pivot" not in scene.stated()["geometry"] and "numerics" in scene.stated()
+    again = load_study(study.path)
+    assert [r.id for r in again.runs] == [r.id for r in study.runs]
+
+
+def test_folders_and_result_files_of_earlier_ids_are_adopted_once(study, tmp_path):
+    from liggghts_driver.runfolder import read_manifest, run_lock
+    from liggghts_driver.study.adopt import adopt_earlier_ids
+
+    root = tmp_path / "runs"
+    (old0, scene0), (old1, scene1), (old2, _) = (_earlier_id(r) for r in study.runs)
+    for old, scene in ((old0, scene0), (old1, scene1)):
+        folder = study.directory(root) / old
+        folder.mkdir(parents=True)
+        write_manifest(folder, {"status": "done", "scene": scene, "scene_sha256": "earlier", "ended": "t",
+                                "hdf5": f"{old}.h5", "file_sha256": {f"{old}.h5": "beef"}})
+        (folder / f"{old}.h5").write_bytes(b"h5")
+    # a folder of the third run's prefix but another scene is not taken
+    other = study.directory(root) / old2
+    other.mkdir()
+    write_manifest(other, {"status": "done", "scene": {**scene0, "name": "another"}, "scene_sha256": "x"})
+    update_records(study, root)     # adopts, then records
+    new0, new1 = (study.directory(root) / r.id for r in study.runs[:2])
+    assert new0.is_dir() and not (study.directory(root) / old0).exists()
+    m = read_manifest(new0)
+    assert m["hdf5"] == f"{new0.name}.h5" and (new0 / m["hdf5"]).read_bytes() == b"h5"
+    assert m["file_sha256"] == {f"{new0.name}.h5": "beef"} and m["scene_sha256"] != "earlier"
+    assert other.is_dir() and not (study.directory(root) / study.runs[2].id).exists()
+    assert sorted(p.stem for p in (root / "results" / study.name).glob("*.json")) == sorted(r.id for r in study.runs[:2])
+    assert adopt_earlier_ids(study, root) == []
+    # a result file of an earlier id is adopted too; a locked (running) folder is left alone
+    rec = record_path(study, study.runs[0].id, root)
+    data = json.loads(rec.read_text())
+    rec.rename(rec.with_name(f"{old0}.json"))
+    running = study.directory(root) / old1
+    new1.rename(running)
+    with run_lock(running):
+        renamed = adopt_earlier_ids(study, root)
+    assert renamed == [(f"{old0}.json", f"{study.runs[0].id}.json")]
+    assert json.loads(rec.read_text())["run_id"] == study.runs[0].id == data["run_id"]
+    assert running.is_dir() and not new1.exists()

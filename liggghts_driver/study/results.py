@@ -67,6 +67,10 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
     """Write the record of every done run folder of the study (or of `runs`, StudyRuns of it)
     whose record is missing or out of date; `measure(folder) -> dict` adds a flow's numbers under `measured` (a record without them
     is rewritten when `measure` is given). Return the paths written."""
+    if runs is None:
+        from .adopt import adopt_earlier_ids
+
+        adopt_earlier_ids(study, root)
     written = []
     for run in study.runs if runs is None else runs:
         folder = study.directory(root) / run.id

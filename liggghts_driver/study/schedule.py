@@ -14,9 +14,10 @@ from typing import Any
 from .. import checkpoints
 from ..derived import derive
 from ..runfolder import SETTLED_FILE, read_manifest
-from ..runner import scene_hash
+from ..runner import same_scene
 from .cluster import open_client
 from .spec import DEFAULT_ROOT, Study, StudyInterrupted, StudyRun
+from .adopt import adopt_earlier_ids
 from .results import update_records
 from .table import write_summary
 from .worker import execute_run, record_outcome, stop_runs
@@ -46,7 +47,7 @@ def _is_done(run: StudyRun, directory: Path, after) -> bool:
     steady = m.get("until_steady") or {}
     if run.scene.bulldozer.until_steady and steady.get("stopped") and steady.get("max_cycles") == run.scene.bulldozer.cycles:
         return True
-    return m.get("scene_sha256") == scene_hash(run.scene)
+    return same_scene(m, run.scene)
 
 
 def _packing_sources(study: Study, study_dir: Path) -> dict[str, Path]:
@@ -155,6 +156,7 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
     """
     study_dir = study.directory(root).resolve()
     study_dir.mkdir(parents=True, exist_ok=True)
+    adopt_earlier_ids(study, root)
     todo = [r for r in study.runs if not _is_done(r, study_dir / r.id, after)]
     todo_ids = {r.id for r in todo}
     skipped = tuple(r.id for r in study.runs if r.id not in todo_ids)

@@ -1,0 +1,67 @@
+"""Run folders and result files named by an earlier version of a run's id.
+
+A run id is a readable prefix of the overrides and a hash of the scene. Versions before
+`Scene.stated` hashed every field, defaults included, so each new scene option renamed every run.
+`adopt_earlier_ids` finds, for each run of a study without a folder (or a result file) of its own
+id, one of the same prefix whose recorded scene states the same as the run's, and renames it to
+the run's id, recording the new hash: nothing finished is lost or run again.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..runfolder import hdf5_path, is_locked, read_manifest, write_manifest, write_text_atomic
+from ..runner import same_scene, scene_hash
+from .results import read_record, record_path, record_text, results_dir
+from .spec import DEFAULT_ROOT, Study
+
+
+def _prefix(run_id: str) -> str:
+    return run_id.rsplit("-", 1)[0] + "-"
+
+
+def _renamed_hdf5(folder: Path, old_name: str, manifest: dict) -> dict:
+    """The run's HDF5 file is named after its folder: rename it with the folder, and its entries
+    in the manifest."""
+    old, new = folder / f"{old_name}.h5", hdf5_path(folder)
+    if not old.exists():
+        return {}
+    os.rename(old, new)
+    sums = dict(manifest.get("file_sha256") or {})
+    if old.name in sums:
+        sums[new.name] = sums.pop(old.name)
+    return {"hdf5": new.name, "file_sha256": sums}
+
+
+def adopt_earlier_ids(study: Study, root: str | Path = DEFAULT_ROOT) -> list[tuple[str, str]]:
+    """Rename run folders and result files of earlier ids to the study's ids; return the
+    (old name, new name) pairs."""
+    renamed = []
+    study_dir = study.directory(root)
+    rdir = results_dir(study, root)
+    ids = {r.id for r in study.runs}
+    for run in study.runs:
+        digest = scene_hash(run.scene)
+        folder = study_dir / run.id
+        if study_dir.is_dir() and not folder.exists():
+            for other in sorted(study_dir.glob(_prefix(run.id) + "*")):
+                if not other.is_dir() or other.name in ids or is_locked(other):  # a live run keeps its folder
+                    continue
+                m = read_manifest(other)
+                if m and same_scene(m, run.scene):
+                    os.rename(other, folder)
+                    write_manifest(folder, {**m, "scene_sha256": digest, **_renamed_hdf5(folder, other.name, m)})
+                    renamed.append((other.name, run.id))
+                    break
+        target = record_path(study, run.id, root)
+        if rdir.is_dir() and not target.exists():
+            for other in sorted(rdir.glob(_prefix(run.id) + "*.json")):
+                rec = read_record(other)
+                if other.stem not in ids and rec and same_scene(rec, run.scene):
+                    rec.update(run_id=run.id, scene_sha256=digest)
+                    write_text_atomic(target, record_text(rec))
+                    other.unlink()
+                    renamed.append((other.name, target.name))
+                    break
+    return renamed
