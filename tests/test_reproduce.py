@@ -176,9 +176,12 @@ def test_the_runs_table_gives_each_settings_median_band_inertial_number(tmp_path
     runs = pd.DataFrame({"setting": ["a", "a", "a", "b"], "n_grains": [500] * 4, "n_cycles": [8] * 4,
                          "steady_from_cycle": [4] * 4, "wall_s": [60.0] * 4,
                          "particle_steps_per_s": [9e6] * 4, "model": ["inplane"] * 4,
-                         "inertial_number_band_median": [1e-3, 2e-3, 4e-3, None]})
+                         "inertial_number_band_median": [1e-3, 2e-3, 4e-3, None],
+                         "psi6_mean": [0.40, 0.44, 0.42, 0.5], "psi6_mean_max": [0.41, 0.47, 0.43, 0.52],
+                         "length_m": [0.2] * 4, "wedge_needs_m": [0.115] * 3 + [float("nan")]})
     doc = Doc(Measured(runs, {}, {}, "s", "s.toml", "runs", []), tmp_path / "figures", tmp_path)
     doc.runs_table()
     header, _, row_a, row_b = doc.lines[2:6]
-    assert header.endswith("| inertial number in the band (median) |")
-    assert row_a.endswith("| 0.002 |") and row_b.endswith("| n/a |")
+    assert header.endswith("| inertial number in the band (median) | psi6, last frame: median (largest over the run) "
+                           "| box / cyclic wedge needs (m) |")
+    assert row_a.endswith("| 0.002 | 0.42 (0.47) | 0.2 / 0.115 |") and row_b.endswith("| n/a | 0.50 (0.52) | n/a |")

@@ -124,6 +124,7 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
         "n_grains": int(run.n_grains),
         # median over the band's grains of the steady window's half cycles (full's own window is c0 on)
         "inertial_number_band_median": full.metrics.get("inertial_number_band_median"),
+        "psi6_mean": full.metrics.get("psi6_mean"), "psi6_mean_max": full.metrics.get("psi6_mean_max"),
     }
     for name in ("P_max_rel", "P_max_N"):
         if name in window:

@@ -20,6 +20,7 @@ from analysis.reports.measurements import measure_run
 
 POSITION_DECIMALS = 6   # m: 1 um
 FIELD_DECIMALS = 9      # m per cycle
+PACKING = ("positions_last_xz_m", "radius_m", "wall_x_last_m")
 FIELD_ARRAYS = ("x_edges", "z_edges", "u", "w", "stderr_u", "stderr_w", "count")
 
 
@@ -88,7 +89,11 @@ def measured_record(hdf5_path, figures: bool = True) -> dict:
     out = {"row": row, "per_cycle": {"cycle": [int(c) for c in per_cycle.index],
                                      **{c: per_cycle[c].tolist() for c in per_cycle.columns}}}
     if figures:
-        out["figures"] = {k: figure_record(v, DRAWN[k]) for k, v in analyses.items()}
+        drawn = {k: figure_record(v, DRAWN[k]) for k, v in analyses.items()}
+        # the windows end on the same frame: its packing is kept once, at the top
+        shared = {k: drawn["full"][k] for k in PACKING if all(d.get(k) == drawn["full"][k] for d in drawn.values())}
+        out["figures"] = {**shared, **{k: {kk: vv for kk, vv in d.items() if kk not in shared}
+                                       for k, d in drawn.items()}}
     return jsonable(out)
 
 
@@ -99,4 +104,6 @@ def from_record(measured: dict) -> tuple[dict, pd.DataFrame, dict]:
     index = pd.Index(pc.pop("cycle"), name="cycle")
     per_cycle = pd.DataFrame({k: pd.to_numeric(pd.Series(v, dtype=object), errors="coerce").to_numpy()
                               for k, v in pc.items()}, index=index)
-    return row, per_cycle, {k: figure_data(v) for k, v in measured.get("figures", {}).items()}
+    figures = measured.get("figures", {})
+    shared = {k: figures[k] for k in PACKING if k in figures}
+    return row, per_cycle, {k: figure_data({**shared, **v}) for k, v in figures.items() if k not in PACKING}

@@ -615,13 +615,25 @@ class Doc:
         for setting, g in self.m.runs.groupby("setting", sort=False):
             wall = pd.to_numeric(g["wall_s"], errors="coerce")
             band_i = pd.to_numeric(g.get("inertial_number_band_median", pd.Series(dtype=float)), errors="coerce")
+            psi6 = pd.to_numeric(g.get("psi6_mean", pd.Series(dtype=float)), errors="coerce")
+            psi6_max = pd.to_numeric(g.get("psi6_mean_max", pd.Series(dtype=float)), errors="coerce")
+            needs = pd.to_numeric(g.get("wedge_needs_m", pd.Series(dtype=float)), errors="coerce")
+            box = (f"{g['length_m'].iloc[0]:.3g} / {needs.iloc[0]:.3g}"
+                   if "length_m" in g and needs.notna().any() else "n/a")
             rows.append([setting, len(g), int(g["n_grains"].median()), int(g["n_cycles"].iloc[0]),
                          int(g["steady_from_cycle"].iloc[0]), f"{wall.median():.0f}",
                          f"{pd.to_numeric(g['particle_steps_per_s']).median():.2g}", g["model"].iloc[0],
-                         f"{band_i.median():.2g}" if band_i.notna().any() else "n/a"])
+                         f"{band_i.median():.2g}" if band_i.notna().any() else "n/a",
+                         f"{psi6.median():.2f} ({psi6_max.max():.2f})" if psi6.notna().any() else "n/a", box])
         self.h2("The runs")
         self.table(["setting", "runs", "grains", "cycles", "steady from cycle", "median wall s",
-                    "particle-steps/s", "model", "inertial number in the band (median)"], rows)
+                    "particle-steps/s", "model", "inertial number in the band (median)",
+                    "psi6, last frame: median (largest over the run)", "box / cyclic wedge needs (m)"], rows)
+        self.p("psi6 is the mean over grains of the local hexatic order |psi6| (freud; 1 for a "
+               "triangular lattice; the one-size lattice fill crystallised to 0.64-0.72); the box is the "
+               "pile's length from the wall's rest position, the wedge's need is the stroke plus the "
+               "reach of the Coulomb plane at alpha_cyclic to the surface at beta_cyclic for the "
+               "scene's stated bulk friction (`liggghts_driver.flows.box`).")
         if self.m.missing:
             self.p(f"Not measured (not finished): {len(self.m.missing)} runs: "
                    + ", ".join(f"`{r}`" for r in self.m.missing[:12]) + (" ..." if len(self.m.missing) > 12 else ""))

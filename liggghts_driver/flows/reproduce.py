@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.errors import InvalidParameter
+from analysis.physics.coulomb import box_holds_cyclic_wedge
 from analysis.reports.records import from_record, measured_record
 from analysis.reports.reproduction import Measured, write_report
 
@@ -66,7 +68,7 @@ def roles(study: Study) -> pd.DataFrame:
                      "wall_friction_deg": s.material.wall_friction_deg,
                      "rolling_friction": s.material.rolling_friction,
                      "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
-                     **_model(s)})
+                     "length_m": s.geometry.length_m, "wedge_needs_m": _wedge_needs(s), **_model(s)})
     table = pd.DataFrame(rows)
     base = Counter(table["material"]).most_common(1)[0][0]
     table["base_material"] = [m == base for m in table["material"]]
@@ -88,6 +90,21 @@ def _label(r) -> str:
         parts.append(f"contact friction {r.friction_deg:g} deg, rolling {r.rolling_friction:g}, "
                      f"wall friction {r.wall_friction_deg:g} deg")
     return ", ".join(parts)
+
+
+def _wedge_needs(scene) -> float:
+    """The box length (m) the cyclic Coulomb wedge needs at the scene's stated bulk friction and
+    stroke (`flows.box`); NaN without a bulk friction or a cyclic solution."""
+    mat, g = scene.material, scene.geometry
+    phi_w = mat.bulk_wall_friction_deg if mat.bulk_wall_friction_deg is not None else mat.wall_friction_deg
+    if mat.bulk_friction_deg is None:
+        return float("nan")
+    try:
+        check = box_holds_cyclic_wedge(g.length_m, g.height_m, mat.bulk_friction_deg, phi_w,
+                                       stroke_m=scene.bulldozer.amplitude_m)
+    except InvalidParameter:
+        return float("nan")
+    return float("nan") if check.length_needed_m is None else float(check.length_needed_m)
 
 
 def _model(scene) -> dict:
