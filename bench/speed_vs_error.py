@@ -17,6 +17,7 @@ writes docs/figures/<study>.png.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from pathlib import Path
 
@@ -141,8 +142,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--study", type=Path, default=STUDY)
     ap.add_argument("--no-run", action="store_true", help="only tabulate the recorded runs")
+    ap.add_argument("--workers", type=int, help="LIGGGHTS runs at a time (default: the study's [cluster])")
     args = ap.parse_args()
     study = load_study(args.study)
+    if args.workers:
+        study = dataclasses.replace(study, cluster=dataclasses.replace(study.cluster, workers=args.workers))
     if not args.no_run:
         run_study(study)
     update_records(study, measure=measure)
