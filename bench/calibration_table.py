@@ -8,7 +8,7 @@ face-v1/ and left out of the tables).
 
     .venv/bin/python bench/calibration_table.py run [--jobs 2] [--only NAME ...] [--runs /tmp/calib-runs]
     .venv/bin/python bench/calibration_table.py tables            # prints the Markdown tables
-    .venv/bin/python bench/calibration_table.py tables --write    # and puts them into docs/calibration.md
+    .venv/bin/python bench/calibration_table.py tables --write    # and puts them into docs/calibration.md (+ .json)
 """
 from __future__ import annotations
 
@@ -259,6 +259,36 @@ def tables() -> str:
     return "\n".join(lines) + "\n"
 
 
+def summary_json() -> dict:
+    """Every setting's headline numbers with their 95% intervals and n (docs/calibration.json)."""
+    def iv(x):
+        return None if x is None else {"mean": x.mean, "ci95_half_width": x.half_width, "n": x.n}
+
+    out = {"report": "calibration.md", "results": str(RESULTS.relative_to(ROOT)),
+           "intervals": "Student-t 95%, n - 1 dof; joint fit: t(n-1) x its standard error", "settings": {}}
+    for name, (ov, _, kind) in PLAN.items():
+        rows = load_results().get(name)
+        if not rows:
+            continue
+        s = summarise(rows)
+        if not s["n"]:
+            out["settings"][name] = {"overrides": ov, "n": 0, "runs": s["runs"]}
+            continue
+        j = s["joint"]
+        out["settings"][name] = {
+            "overrides": ov, "table": kind, "n": s["n"], "runs": s["runs"],
+            "phi_from_ratio_deg": iv(s["phi_ratio"]), "wall_friction_contact_deg": s["wall"],
+            "P_passive_rel": iv(s["Pp"]), "P_active_rel": iv(s["Pa"]),
+            "joint": {"phi_deg": j["phi_deg"], "phi_half_width_deg": j["phi_half_width_deg"],
+                      "phi_w_deg": j["phi_w_deg"], "phi_w_half_width_deg": j["phi_w_half_width_deg"],
+                      "at_bound": j["at_bound"]},
+            "beta_cyclic_ratio_deg": None if s["beta_ratio"] is None else
+            {"value": s["beta_ratio"][0], "sd": s["beta_ratio"][1]},
+            "beta_cyclic_joint_deg": None if s["beta_joint"] is None else
+            {"value": s["beta_joint"][0], "sd": s["beta_joint"][1]}}
+    return out
+
+
 def write_doc(text: str) -> None:
     doc = DOC.read_text()
     if BEGIN not in doc or END not in doc:
@@ -285,6 +315,7 @@ def main(argv=None) -> int:
         print(text)
         if args.write:
             write_doc(text)
+            DOC.with_suffix(".json").write_text(json.dumps(summary_json(), indent=1, default=float) + "\n")
     return 0
 
 
