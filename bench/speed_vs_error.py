@@ -9,7 +9,7 @@ LIGGGHTS wall time per run and core-seconds per cycle, its ratio to the referenc
 particle-steps per second (LIGGGHTS' spheres) and the grain-steps per second (a cylinder of the
 `cylinders` model is several spheres). The observables are those of the steady window (the last
 half of the cycles, `analysis.reports.measurements.measure_run`). Prints the table (Markdown) and
-writes docs/figures/<study>.png.
+writes docs/figures/<study>.png and docs/<study>.json (the table, machine-readable).
 
     .venv/bin/python bench/speed_vs_error.py --study runs/studies/speed-vs-error-1000.toml   # runs what is missing
     .venv/bin/python bench/speed_vs_error.py --study runs/studies/speed-vs-error-1000.toml --no-run
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -29,7 +30,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy import stats  # noqa: E402
 
+from analysis.io.store import jsonable  # noqa: E402
 from analysis.reports.records import measured_record  # noqa: E402
+from liggghts_driver.flows.postprocess import after_run  # noqa: E402
 from liggghts_driver.runfolder import hdf5_path  # noqa: E402
 from liggghts_driver.study import load_study, run_study, study_records, update_records  # noqa: E402
 
@@ -135,7 +138,9 @@ def markdown(table: pd.DataFrame) -> str:
 
 
 def measure(folder: Path) -> dict:
-    return measured_record(hdf5_path(folder), figures=False)
+    """The steady-window numbers of a run (none for a run not post-processed: no HDF5 file)."""
+    path = hdf5_path(folder)
+    return measured_record(path, figures=False) if path.is_file() else {}
 
 
 def main() -> None:
@@ -148,11 +153,16 @@ def main() -> None:
     if args.workers:
         study = dataclasses.replace(study, cluster=dataclasses.replace(study.cluster, workers=args.workers))
     if not args.no_run:
-        run_study(study)
-    update_records(study, measure=measure)
+        run_study(study, after=after_run)  # ingest and analysis: the measurements read the HDF5 file
+    update_records(study, measure=measure)  # finished runs without an HDF5 file are left out
     df = runs_table(study)
     table = compare(df)
     figure(table, Path("docs/figures") / f"{study.name}.png")
+    summary = {"study": study.name, "study_file": str(args.study), "runs_recorded": len(df),
+               "runs_planned": len(study.runs), "reference": str(table["setting"].iloc[0]),
+               "errors": "(mean - reference mean) / reference SD, +/- Welch t 95% half-width in the same unit",
+               "settings": jsonable(table.astype({"setting": str}).to_dict(orient="records"))}
+    Path("docs", f"{study.name}.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(f"{study.name}: {len(df)} of {len(study.runs)} runs recorded")
     print(markdown(table))
 
