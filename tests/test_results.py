@@ -73,6 +73,10 @@ def test_a_record_is_rewritten_only_when_its_run_changed_and_keeps_what_a_flow_m
     assert rec["metrics"]["beta_deg"] == 9.0 and "measured" not in rec
     update_records(study, root, measure=measure)
     assert len(calls) == 2
+    # the same run analysed again (a new HDF5 file): measured again; an empty measurement is no measurement
+    _finish(folder, "2026-12-16T11:00:00+00:00", metrics={"beta_deg": 9.0}, file_sha256={"run.h5": "cafe"})
+    assert update_records(study, root, measure=lambda f: {}) and update_records(study, root, measure=measure)
+    assert study_records(study, root)[0][study.runs[0].id]["hdf5_sha256"] == "cafe" and len(calls) == 3
 
 
 def test_the_table_of_records_needs_no_run_folder(study, tmp_path):

@@ -58,9 +58,12 @@ def make_record(study: Study, run, manifest: dict) -> dict:
 
 
 def is_current(record: dict | None, manifest: dict) -> bool:
-    """True when the record was made from this manifest's run (an extended or re-run folder is not)."""
+    """True when the record was made from this manifest's run and analysis (an extended, re-run or
+    newly post-processed folder is not)."""
+    hdf5 = manifest.get("hdf5")
     return bool(record) and record.get("ended") == manifest.get("ended") \
-        and record.get("scene_sha256") == manifest.get("scene_sha256")
+        and record.get("scene_sha256") == manifest.get("scene_sha256") \
+        and record.get("hdf5_sha256") == ((manifest.get("file_sha256") or {}).get(hdf5) if hdf5 else None)
 
 
 def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, runs=None) -> list[Path]:
@@ -79,12 +82,12 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
             continue
         path = record_path(study, run.id, root)
         old = read_record(path)
-        if is_current(old, manifest) and (measure is None or "measured" in old):
+        if is_current(old, manifest) and (measure is None or old.get("measured")):
             continue
         rec = make_record(study, run, manifest)
         if measure is not None:
             rec["measured"] = measure(folder)
-        elif is_current(old, manifest) and "measured" in old:
+        elif is_current(old, manifest) and old.get("measured"):
             rec["measured"] = old["measured"]
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(path, record_text(rec))
