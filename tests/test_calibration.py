@@ -162,3 +162,22 @@ def test_a_seed_that_cannot_be_measured_is_listed_and_the_others_kept(tiny_dict,
     assert [f["seed"] for f in m["failed"]] == [scene.model.seed + 1]
     assert "no wedge" in m["failed"][0]["reason"]
     assert m["phi_from_ratio_deg_n"] == 2 and m["phi_from_ratio_deg_ci95"] > 0
+
+
+def test_the_joint_fit_reaches_a_wall_friction_beyond_28_deg_and_stops_at_phi():
+    from analysis.physics.calibration import fit_angles
+    from analysis.physics.coulomb import cyclic_solution
+
+    rng = np.random.default_rng(5)
+    z = rng.standard_normal((2, 6))
+    # outside the domain of the cyclic solution: 2 phi + phi_w = 100 deg
+    P_p, P_a = passive_limit(35.0, 30.0)[1], active_limit(35.0, 30.0)[1]
+    fit = fit_angles(P_p * np.exp(0.01 * z[0]), P_a * np.exp(0.01 * z[1]))
+    assert not fit["at_bound"] and fit["n"] == 6
+    assert fit["phi_deg"] == pytest.approx(35.0, abs=fit["phi_half_width_deg"] + 0.5)
+    assert fit["phi_w_deg"] == pytest.approx(30.0, abs=fit["phi_w_half_width_deg"] + 0.5)
+    assert cyclic_solution(fit["phi_deg"], fit["phi_w_deg"]).alpha_deg is None
+    # forces of a wall rougher than the packing: the fit stops at phi_w = phi and says so
+    P_p, P_a = passive_limit(25.0, 40.0)[1], active_limit(25.0, 40.0)[1]
+    rough = fit_angles(P_p * np.exp(0.01 * z[0]), P_a * np.exp(0.01 * z[1]))
+    assert rough["at_bound"] and rough["phi_w_deg"] == pytest.approx(rough["phi_deg"], abs=1e-6)

@@ -75,15 +75,42 @@ def phi_from_ratio(ratio: float, phi_w_deg: float) -> float:
     return float(brentq(f, lo, hi, xtol=1e-10))
 
 
+# The joint fit's search domain: phi within PHI_RANGE_DEG, phi_w within [0, min(phi, 90 - margin - phi)]:
+# a wall rougher than the packing fails inside the packing beside it (phi_w <= phi), and at
+# phi + phi_w = 90 every passive plane locks. Searched as (phi, u) in a box, phi_w = u x that ceiling.
+PHI_RANGE_DEG = (1.0, 60.0)
+LOCK_MARGIN_DEG = 0.5
+
+
+def _wall_ceiling(phi: float) -> tuple[float, float]:
+    """The largest phi_w searched at this phi and its derivative in phi."""
+    edge = 90.0 - LOCK_MARGIN_DEG
+    return (phi, 1.0) if phi <= edge / 2 else (edge - phi, -1.0)
+
+
+def _angles(q) -> tuple[float, float]:
+    phi, u = float(q[0]), float(q[1])
+    return phi, u * _wall_ceiling(phi)[0]
+
+
+def _search(residual_of_angles):
+    """least_squares over the domain above; returns (fit, phi, phi_w, d(phi, phi_w)/d(phi, u))."""
+    fit = least_squares(lambda q: residual_of_angles(*_angles(q)), x0=[25.0, 0.4],
+                        bounds=([PHI_RANGE_DEG[0], 0.0], [PHI_RANGE_DEG[1], 1.0]), xtol=1e-12)
+    phi, phi_w = _angles(fit.x)
+    ceiling, slope = _wall_ceiling(phi)
+    jac = np.array([[1.0, 0.0], [fit.x[1] * slope, ceiling]])
+    return fit, phi, phi_w, jac
+
+
 def angles_from_forces(P_passive_rel: float, P_active_rel: float) -> tuple[float, float]:
     """(phi, phi_w) in degrees fitting both forces (units of rho g h0^2/2) to the wedge at beta = 0."""
-    def residual(p):
-        phi, phi_w = p
+    def residual(phi, phi_w):
         return [math.log(passive_limit(phi, phi_w)[1] / P_passive_rel),
                 math.log(active_limit(phi, phi_w)[1] / P_active_rel)]
 
-    fit = least_squares(residual, x0=[25.0, 10.0], bounds=([1.0, 0.0], [60.0, 28.0]), xtol=1e-12)
-    return float(fit.x[0]), float(fit.x[1])
+    _, phi, phi_w, _ = _search(residual)
+    return phi, phi_w
 
 
 def fit_angles(P_passive_rel, P_active_rel, confidence: float = 0.95) -> dict:
@@ -94,8 +121,8 @@ def fit_angles(P_passive_rel, P_active_rel, confidence: float = 0.95) -> dict:
     angles make the fit exact, and the covariance (J^T J)^-1 of scipy's least squares propagates
     the ensemble's scatter to the angles. Intervals use Student's t with n - 1 degrees of freedom.
     With one run there is no uncertainty (the sd and interval entries are None). `at_bound` is
-    true when the fit sits on the search bounds (phi within [1, 60], phi_w within [0, 28] deg),
-    where the covariance means nothing.
+    true when the fit sits on the edge of the search domain (phi within [1, 60] deg, phi_w within
+    [0, min(phi, 89.5 - phi)]: `_search`), where the covariance means nothing.
     """
     lp = np.log(np.atleast_1d(np.asarray(P_passive_rel, dtype=float)))
     la = np.log(np.atleast_1d(np.asarray(P_active_rel, dtype=float)))
@@ -107,18 +134,17 @@ def fit_angles(P_passive_rel, P_active_rel, confidence: float = 0.95) -> dict:
         raise ValueError("the runs' forces do not scatter at all: no uncertainty can be estimated")
     target = np.array([lp.mean(), la.mean()])
 
-    def residual(p):
-        return (np.log([passive_limit(*p)[1], active_limit(*p)[1]]) - target) / se
+    def residual(phi, phi_w):
+        return (np.log([passive_limit(phi, phi_w)[1], active_limit(phi, phi_w)[1]]) - target) / se
 
-    lo, hi = np.array([1.0, 0.0]), np.array([60.0, 28.0])
-    fit = least_squares(residual, x0=[25.0, 10.0], bounds=(lo, hi), xtol=1e-12)
-    phi, phi_w = (float(v) for v in fit.x)
+    fit, phi, phi_w, jac_angles = _search(residual)
+    lo, hi = np.array([PHI_RANGE_DEG[0], 0.0]), np.array([PHI_RANGE_DEG[1], 1.0])
     out = {"phi_deg": phi, "phi_w_deg": phi_w, "n": n, "confidence": confidence,
            "at_bound": bool(np.any(np.isclose(fit.x, lo, atol=1e-6) | np.isclose(fit.x, hi, atol=1e-6))),
            "phi_sd_deg": None, "phi_w_sd_deg": None, "correlation": None, "covariance": None,
            "phi_half_width_deg": None, "phi_w_half_width_deg": None}
     if n > 1:
-        cov = np.linalg.inv(fit.jac.T @ fit.jac)
+        cov = jac_angles @ np.linalg.inv(fit.jac.T @ fit.jac) @ jac_angles.T   # in (phi, phi_w)
         sd = np.sqrt(np.diag(cov))
         t = stats.t.ppf(0.5 + confidence / 2, n - 1)
         out.update(phi_sd_deg=float(sd[0]), phi_w_sd_deg=float(sd[1]),
