@@ -31,6 +31,7 @@ from .metrics import metrics as run_metrics
 from .physics import coulomb
 from .physics.convection import (
     HALVES,
+    flowing_cells,
     MeanField,
     X,
     Z,
@@ -66,6 +67,7 @@ MAX_COARSEN = 4
 # where the tracked grains start: (distance from the wall, height), in pile heights h0
 TRACK_POINTS_H0 = ((0.25, 0.5), (0.6, 0.7), (1.0, 0.85), (0.15, 0.15), (2.0, 0.4))
 REGIONS = ("wall", "surface", "bulk")
+MOTION_REGIONS = ("flowing", "static")   # by the mean flow at a grain's mean position (`_flowing`)
 WALL_BINS_DIAMETERS = 3.0    # the pile height at the wall: surface bins this close to its face
 
 
@@ -77,7 +79,8 @@ class Analysis:
     div its divergence (1/cycle); push, pull: mean displacement per half cycle on the same grid
     (None with an odd number of frames per cycle). tracks: `convection.tracks` of the chosen
     grains. msd: ensemble MSD (columns msd_xx, msd_zz, m^2) indexed by (region, lag_cycles),
-    region "all" for every grain; D: diffusion coefficients per region (`diffusion_coefficients`
+    region "all" for every grain, "wall", "surface", "bulk" by position and "flowing", "static"
+    by the mean flow where the grain is (`_flowing`); D: diffusion coefficients per region (`diffusion_coefficients`
     plus intercept_xx, intercept_zz in m^2). region: region of each grain (None if incomplete).
     surface: `surface_slope` table plus wall_x_m and h_wall_m (measured height at the wall);
     surface_x, surface_h: profiles h(x) per frame (m). failure: `failure_angles` table (None
@@ -246,6 +249,7 @@ def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
     # diffusion about the local mean flow
     layer = float(layer_m) if layer_m is not None else LAYER_DIAMETERS * diameter
     region = _regions(positions[::k], complete, surface_x, surface_h[::k], layer)
+    motion = _flowing(positions[::k], complete, fld)
     msd = D = None
     lags = _max_lag(n_cycles, max_lag)
     diffusion_info = {"D_max_lag_cycles": lags}
@@ -255,7 +259,7 @@ def compute(run: Run, frames_per_cycle=None, *, bin_size_m=None, max_lag=None,
     else:
         try:
             msd, D, diffusion_info = _diffusion(start[:, complete], step[:, complete],
-                                                extent, bin_size, lags, region[complete])
+                                                extent, bin_size, lags, region[complete], motion[complete])
         except ValueError as exc:  # too few samples per cell for the local mean-flow fit
             metrics_warnings.append(f"no diffusion coefficient: {exc}")
 
@@ -438,6 +442,19 @@ def _regions(strobe, complete, surface_x, strobe_h, layer):
     return np.where(complete, labels, None).astype(object)
 
 
+def _flowing(strobe, complete, fld):
+    """"flowing" for a grain whose mean position over the frames at phase 0 lies in a flowing cell
+    of the mean field (`convection.flowing_cells`: the roll, the surface flow), "static" for one in
+    a cell that does not flow (or has too few samples), None if incomplete."""
+    mean = np.nanmean(strobe, axis=0)
+    moving = flowing_cells(fld)
+    ix = np.clip(np.searchsorted(fld.x_edges, mean[:, X], side="right") - 1, 0, len(fld.x_edges) - 2)
+    iz = np.clip(np.searchsorted(fld.z_edges, mean[:, Z], side="right") - 1, 0, len(fld.z_edges) - 2)
+    ok = complete & np.isfinite(mean[:, X]) & np.isfinite(mean[:, Z])
+    labels = np.where(moving[ix, iz], "flowing", "static")
+    return np.where(ok, labels, None).astype(object)
+
+
 def _max_lag(n_cycles, given):
     if given is not None:
         if int(given) != given or given < 2:
@@ -450,8 +467,9 @@ def _max_lag(n_cycles, given):
     return int(min(MAX_LAG_CYCLES, max(2, n_cycles // 2), n_cycles - 1))
 
 
-def _diffusion(start, step, extent, bin_size, max_lag, labels):
-    """MSD and D globally and per region, on a grid coarse enough for a small bias of D."""
+def _diffusion(start, step, extent, bin_size, max_lag, labels, motion=None):
+    """MSD and D globally, per region and per motion class (flowing, static), on a grid coarse
+    enough for a small bias of D."""
     for coarsen in range(1, MAX_COARSEN + 1):
         edges = grid_edges(extent, coarsen * bin_size)
         cell, inside = cell_index(start[..., X].ravel(), start[..., Z].ravel(), *edges)
@@ -464,13 +482,16 @@ def _diffusion(start, step, extent, bin_size, max_lag, labels):
     fit = (1, max_lag)
     msd = pd.concat({"all": ensemble_msd(grain_msd)}, names=["region"])
     D = diffusion_coefficients(grain_msd, fit_lags=fit)
-    present = [r for r in REGIONS if (labels == r).any()]
-    if present:
-        mask = np.isin(labels, present)
-        lab = labels[mask].astype(str)
-        msd = pd.concat([msd, ensemble_msd(grain_msd[mask], lab)])
-        D = pd.concat([D, diffusion_coefficients(grain_msd[mask], lab, fit_lags=fit)])
-    D = D.reindex([r for r in ("all", *REGIONS) if r in D.index])
+    for names, lab_all in ((REGIONS, labels), (MOTION_REGIONS, motion)):
+        if lab_all is None:
+            continue
+        present = [r for r in names if (lab_all == r).any()]
+        if present:
+            mask = np.isin(lab_all, present)
+            lab = lab_all[mask].astype(str)
+            msd = pd.concat([msd, ensemble_msd(grain_msd[mask], lab)])
+            D = pd.concat([D, diffusion_coefficients(grain_msd[mask], lab, fit_lags=fit)])
+    D = D.reindex([r for r in ("all", *REGIONS, *MOTION_REGIONS) if r in D.index])
     # the intercept c of MSD = 2 D lag + c, for the figure's fit lines
     mean_lag = float(np.mean(np.unique(msd.index.get_level_values("lag_cycles"))))
     for comp in ("xx", "zz"):

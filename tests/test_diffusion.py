@@ -135,3 +135,33 @@ def test_msd_refuses_incomplete_paths():
     paths[3, 1, 0] = np.nan
     with pytest.raises(ValueError, match="complete tracks"):
         msd_per_grain(paths)
+
+
+def test_d_inside_the_flow_is_told_from_d_where_grains_only_rattle():
+    """Cells whose mean displacement is 5 standard errors flow, cells at 0.5 do not; a grain is
+    labelled by the cell of its mean position, and D of the flowing grains and of the static ones
+    are each their own sigma^2 / 2 (two noise levels, one per half of the pile)."""
+    from analysis.compute import _diffusion, _flowing
+    from analysis.physics.convection import MeanField, flowing_cells
+
+    x_edges, z_edges = np.linspace(0, L, 9), np.linspace(0, H, 5)
+    se = np.full((8, 4), 1e-5)
+    x_centre = 0.5 * (x_edges[1:] + x_edges[:-1])
+    u = np.where(x_centre[:, None] < L / 2, 5.0, 0.5) * se
+    fld = MeanField(x_edges, z_edges, u, np.zeros_like(u), se, se.copy(), np.full((8, 4), 50.0))
+    assert flowing_cells(fld).tolist() == [[c < L / 2] * 4 for c in x_centre]
+
+    sigma_flow, sigma_static, n = 4e-4, 1.5e-4, 4000
+    rng = np.random.default_rng(4)
+    left = rng.uniform(size=n) < 0.5
+    strobe = trajectories(n, 150, shear(0.0), np.where(left, sigma_flow, sigma_static), seed=5)
+    strobe[..., 0] = np.where(left, 0.25, 0.75) * L + (strobe[..., 0] - strobe[:1, :, 0]) # each stays in its half
+    motion = _flowing(strobe, np.ones(n, bool), fld)
+    assert (motion == np.where(left, "flowing", "static")).all()
+    start, step = cycle_displacements(strobe, 1)
+    extent = np.array([np.nanmin(strobe, axis=(0, 1)), np.nanmax(strobe, axis=(0, 1))])
+    _, D, _ = _diffusion(start, step, extent, BIN, 10, np.full(n, "bulk", dtype=object), motion)
+    assert {"all", "bulk", "flowing", "static"} <= set(D.index)
+    for name, sigma in (("flowing", sigma_flow), ("static", sigma_static)):
+        assert D.loc[name, "D_xx"] == pytest.approx(sigma**2 / 2, rel=0.08)
+        assert D.loc[name, "n_grains"] == pytest.approx(n / 2, rel=0.1)

@@ -270,3 +270,16 @@ def _smooth(values, kernels):
 def _gradients(field):
     dx, dz = grid_spacing(field.x_edges), grid_spacing(field.z_edges)
     return np.gradient(field.u, dx, dz), np.gradient(field.w, dx, dz)
+
+
+FLOWING_SE = 3.0  # a cell flows when its mean displacement exceeds this many standard errors
+
+
+def flowing_cells(fld: MeanField, n_se: float = FLOWING_SE) -> np.ndarray:
+    """Cells (nx, nz) of a mean field whose mean displacement per cycle exceeds `n_se` of its
+    standard errors: where grains flow (the roll, the surface flow), as against where they only
+    rattle. Empty cells are not flowing."""
+    speed = np.hypot(fld.u, fld.w)
+    se = np.hypot(fld.stderr_u, fld.stderr_w)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(speed) & np.isfinite(se) & (speed > n_se * se)

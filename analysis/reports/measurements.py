@@ -17,7 +17,7 @@ import pandas as pd
 from scipy import stats
 
 from analysis.physics import calibration, coulomb
-from analysis.physics.convection import mean_speed
+from analysis.physics.convection import flowing_cells, mean_speed
 from analysis.io.h5md import Run, load
 from analysis.compute import LAYER_DIAMETERS, compute
 from analysis.physics.transient import slope_per_cycle, steady_window
@@ -42,6 +42,23 @@ def cell_speed(field) -> np.ndarray:
     otherwise set a floor under every speed.)"""
     se2 = np.nan_to_num(field.stderr_u) ** 2 + np.nan_to_num(field.stderr_w) ** 2
     return np.sqrt(np.clip(field.u**2 + field.w**2 - se2, 0.0, None))
+
+
+def roll_diffusion(field, D: pd.DataFrame, diameter_m: float) -> dict:
+    """Diffusion inside the flow only: D of the grains whose mean position lies in a flowing cell
+    (`analysis.physics.convection.flowing_cells`), the mean noise-corrected speed of those cells,
+    the share of the filled cells that flow, and the Peclet number speed x d / D_xx of the flow
+    (NaN when no cell flows or no grain sits in one)."""
+    moving = flowing_cells(field)
+    v = float(np.mean(cell_speed(field)[moving])) if moving.any() else float("nan")
+    out = {"speed_flowing": v, "flowing_cell_share": float(moving.sum() / max(np.isfinite(field.u).sum(), 1))}
+    if "flowing" in D.index:
+        f = D.loc["flowing"]
+        out.update({f"{k}_flowing": float(f[k]) for k in ("D_xx", "D_xx_err", "D_zz", "D_zz_err")})
+        out["peclet_flowing"] = v * diameter_m / out["D_xx_flowing"] if out["D_xx_flowing"] > 0 else float("nan")
+    if "static" in D.index:
+        out["D_xx_static"] = float(D.loc["static", "D_xx"])
+    return out
 
 
 def roll_fluxes(psi) -> tuple[float, float]:
@@ -134,6 +151,7 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
     if steady.D is not None:
         d = steady.D.loc["all"]
         row.update({k: float(d[k]) for k in ("D_xx", "D_xx_err", "D_zz", "D_zz_err")})
+        row.update(roll_diffusion(steady.field, steady.D, diameter))
     if full.failure is not None:
         for half in ("push", "pull"):
             rows = full.failure[(full.failure["half"] == half) & (full.failure["cycle"] == 0)]

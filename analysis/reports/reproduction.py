@@ -383,6 +383,25 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
           "function, the grain area carried round the roll per cycle (the paper's j).")
     doc.number("sweep.D_xx_vs_speed_exponent", value=d_fit["exponent"], se=d_fit["exponent_err"],
                dof=d_fit["points"] - 2, unit="")
+    if "peclet_flowing" in sweep and sweep["peclet_flowing"].notna().sum() >= 3:
+        rows = []
+        for a, g in sweep.groupby("amplitude_m"):
+            doc.number(f"sweep.D_xx_flowing[x0={a * 1e3:g} mm]", g["D_xx_flowing"], "m^2/cycle")
+            doc.number(f"sweep.peclet_flowing[x0={a * 1e3:g} mm]", g["peclet_flowing"], "")
+            rows.append([f"{a * 1e3:g}", len(g), _pm(g["flowing_cell_share"]), _pm(g["speed_flowing"] * 1e3),
+                         _pm(g["D_xx_flowing"] * 1e6), _pm(g["D_xx_static"] * 1e6), _pm(g["peclet_flowing"])])
+        pe_fit = power_law(sweep["amplitude_m"], sweep["peclet_flowing"])
+        doc.number("sweep.peclet_flowing_exponent", value=pe_fit["exponent"], se=pe_fit["exponent_err"],
+                   dof=pe_fit["points"] - 2, unit="")
+        doc.table(["x0 (mm)", "runs", "flowing share of the cells", "speed in the flow (mm/cycle)",
+                   "D_xx in the flow (mm^2/cycle)", "D_xx where it does not flow", "Peclet in the flow"], rows)
+        doc.p("Inside the flow only: the cells of the steady window's mean field whose mean displacement "
+              "exceeds 3 standard errors (`analysis.physics.convection.flowing_cells`), D of the grains "
+              "whose mean position lies in them, and the Peclet number speed x d / D_xx of that flow (d the "
+              "median diameter). Over the sweep Pe ~ x0^"
+              f"{pe_fit['exponent']:.2f} (SE {pe_fit['exponent_err']:.2f}; "
+              f"{_verdict(pe_fit['exponent'], pe_fit['exponent_err'], (0, 1), pe_fit['points'] - 2)}): "
+              "an exponent of 0 is a Peclet number independent of the stroke.")
     doc.p(f"Diffusion: over the sweep's runs D_xx ~ speed^{d_fit['exponent']:.2f} (SE "
           f"{d_fit['exponent_err']:.2f}, {d_fit['points']} runs; D is the MSD slope of the "
           "displacements about the local mean flow, `analysis.physics.diffusion`). An exponent of 1 means a "
