@@ -153,7 +153,9 @@ def main() -> None:
     if args.workers:
         study = dataclasses.replace(study, cluster=dataclasses.replace(study.cluster, workers=args.workers))
     if not args.no_run:
-        run_study(study, after=after_run)  # ingest and analysis: the measurements read the HDF5 file
+        # ingest and analysis (the measurements read the HDF5 file); every run settles its own pile,
+        # so that the runs go in the study's order (runs waiting for a shared pile would go last)
+        run_study(study, after=after_run, reuse_packing=False)
     update_records(study, measure=measure)  # finished runs without an HDF5 file are left out
     df = runs_table(study)
     table = compare(df)
