@@ -185,3 +185,17 @@ def test_the_runs_table_gives_each_settings_median_band_inertial_number(tmp_path
     assert header.endswith("| inertial number in the band (median) | psi6, last frame: median (largest over the run) "
                            "| box / cyclic wedge needs (m) |")
     assert row_a.endswith("| 0.002 | 0.42 (0.47) | 0.2 / 0.115 |") and row_b.endswith("| n/a | 0.50 (0.52) | n/a |")
+
+
+def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
+    from liggghts_driver.flows.box import wedge_warning
+
+    study = load_study(study_file("campaign"))
+    scenes = [r.scene for r in study.runs]
+    assert len(scenes) == 28 and all(s.bulldozer.until_steady for s in scenes)
+    assert [wedge_warning(s) for s in scenes] == [None] * 28
+    d = scenes[0].grains.diameter_m
+    assert min(s.geometry.height_m for s in scenes) >= 20 * d
+    assert sorted({s.bulldozer.amplitude_m / d for s in scenes}) == pytest.approx([1, 2, 3, 4])
+    starts = {(s.geometry.initial_slope_deg, s.geometry.initial_slope_pivot) for s in scenes}
+    assert starts == {(0.0, "wall"), (11.4, "middle"), (25.0, "middle")}
