@@ -8,25 +8,38 @@ as the packing's. It needs the packing's macroscopic phi (`[material] bulk_frict
 from __future__ import annotations
 
 from analysis.errors import InvalidParameter
-from analysis.physics.coulomb import box_holds_cyclic_wedge
+from analysis.physics.coulomb import BoxCheck, box_holds_cyclic_wedge
 
 from ..scene import Scene
+
+
+def wedge_check(scene: Scene) -> BoxCheck | None:
+    """The scene's box against the cyclic wedge of its stated bulk friction (`[material]
+    bulk_friction_deg`, and `bulk_wall_friction_deg` or else the contact wall friction) at its
+    stroke; None without a bulk friction or when the angles sit at the edge of the theory's domain."""
+    mat, g = scene.material, scene.geometry
+    if mat.bulk_friction_deg is None:
+        return None
+    try:
+        return box_holds_cyclic_wedge(g.length_m, g.height_m, mat.bulk_friction_deg, bulk_wall_friction(scene),
+                                      stroke_m=scene.bulldozer.amplitude_m)
+    except InvalidParameter:  # angles at the edge of the theory's domain: no wedge to place
+        return None
+
+
+def bulk_wall_friction(scene: Scene) -> float:
+    mat = scene.material
+    return mat.bulk_wall_friction_deg if mat.bulk_wall_friction_deg is not None else mat.wall_friction_deg
 
 
 def wedge_warning(scene: Scene) -> str | None:
     """A one-line warning when the cyclic wedge reaches the far wall; None when it fits or when
     the scene gives no bulk friction (or its angles have no cyclic solution)."""
+    check = wedge_check(scene)
+    if check is None or check.holds is not False:
+        return None
     mat, g = scene.material, scene.geometry
-    if mat.bulk_friction_deg is None:
-        return None
-    phi_w = mat.bulk_wall_friction_deg if mat.bulk_wall_friction_deg is not None else mat.wall_friction_deg
-    try:
-        check = box_holds_cyclic_wedge(g.length_m, g.height_m, mat.bulk_friction_deg, phi_w,
-                                       stroke_m=scene.bulldozer.amplitude_m)
-    except InvalidParameter:  # angles at the edge of the theory's domain: no wedge to place
-        return None
-    if check.holds is not False:
-        return None
     return (f"warning: the Coulomb wedge at beta_cyclic = {check.beta_deg:.1f} deg (alpha = {check.alpha_deg:.1f} deg, "
-            f"phi = {mat.bulk_friction_deg:g}, phi_w = {phi_w:g} deg) reaches the far wall: [geometry] length_m = "
-            f"{g.length_m:g} m, {check.length_needed_m:.3g} m needed for h0 = {g.height_m:g} m and the stroke")
+            f"phi = {mat.bulk_friction_deg:g}, phi_w = {bulk_wall_friction(scene):g} deg) reaches the far wall: "
+            f"[geometry] length_m = {g.length_m:g} m, {check.length_needed_m:.3g} m needed for h0 = {g.height_m:g} m "
+            "and the stroke")

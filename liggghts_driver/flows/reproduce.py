@@ -14,14 +14,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.errors import InvalidParameter
-from analysis.physics.coulomb import box_holds_cyclic_wedge
 from analysis.reports.records import from_record, measured_record
 from analysis.reports.reproduction import Measured, write_report
 
 from ..derived import derive
 from ..runfolder import hdf5_path
 from ..study import DEFAULT_ROOT, Study, load_study, results_dir, run_study, study_records, update_records
+from .box import wedge_check
 from .postprocess import after_run
 from .steady import run_as_asked
 
@@ -94,17 +93,9 @@ def _label(r) -> str:
 
 def _wedge_needs(scene) -> float:
     """The box length (m) the cyclic Coulomb wedge needs at the scene's stated bulk friction and
-    stroke (`flows.box`); NaN without a bulk friction or a cyclic solution."""
-    mat, g = scene.material, scene.geometry
-    phi_w = mat.bulk_wall_friction_deg if mat.bulk_wall_friction_deg is not None else mat.wall_friction_deg
-    if mat.bulk_friction_deg is None:
-        return float("nan")
-    try:
-        check = box_holds_cyclic_wedge(g.length_m, g.height_m, mat.bulk_friction_deg, phi_w,
-                                       stroke_m=scene.bulldozer.amplitude_m)
-    except InvalidParameter:
-        return float("nan")
-    return float("nan") if check.length_needed_m is None else float(check.length_needed_m)
+    stroke (`flows.box.wedge_check`); NaN without a bulk friction or a cyclic solution."""
+    check = wedge_check(scene)
+    return float("nan") if check is None or check.length_needed_m is None else float(check.length_needed_m)
 
 
 def _model(scene) -> dict:
