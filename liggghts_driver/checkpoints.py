@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InvalidInput
+from .scene import stated_of
 from .runfolder import (
     CHECKPOINT_GLOB,
     CHECKPOINT_TMP,
@@ -85,17 +86,6 @@ def kept(directory: Path) -> list[int]:
     return sorted(steps)
 
 
-def _stated(recorded: dict) -> dict:
-    """What a recorded scene states (`Scene.stated`), so that a folder written by an earlier
-    version, before options that default, compares equal; the raw record if it no longer reads."""
-    from .scene import scene_from_dict
-
-    try:
-        return scene_from_dict(recorded).stated()
-    except (TypeError, ValueError):
-        return recorded
-
-
 def _comparable(scene_dict: dict) -> dict:
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in scene_dict.items()}
     for table, key in FREE_KEYS:
@@ -114,7 +104,7 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
     if old is None or from_scratch:
         return Plan()
     recorded = old.get("scene") or {}
-    same_rest = _comparable(_stated(recorded)) == _comparable(scene.stated())
+    same_rest = _comparable(stated_of(recorded) or recorded) == _comparable(scene.stated())
     old_cycles = (recorded.get("bulldozer") or {}).get("cycles")
     new_cycles = scene.bulldozer.cycles
     done = old.get("status") == "done"

@@ -23,10 +23,10 @@ from pathlib import Path
 
 from . import checkpoints, deck, provenance
 from .derived import Derived, derive
-from .errors import (EmbankmentError, InvalidInput, LiggghtsFailed, LiggghtsNotFound, PostProcessError,
-                     RunFolderBusy, RunInterrupted, UsageError)
+from .errors import (EmbankmentError, LiggghtsFailed, LiggghtsNotFound, PostProcessError, RunFolderBusy,
+                     RunInterrupted, UsageError)
 from .progress import LogWatcher
-from .scene import scene_from_dict
+from .scene import stated_of
 from .runfolder import (DECK_FILE, FILL_FILE, FORCE_FILE, LOG_FILE, MANIFEST, PACKING_FILE, PID_FILE,
                         SCENE_FILE, SCREEN_FILE, SETTLED_FILE, WALL_STL, atomic_path, forced_restart_files,
                         hdf5_path, output_files, pid_alive, read_manifest, remove_stale_temporaries,
@@ -73,12 +73,7 @@ def scene_hash(scene) -> str:
 def same_scene(manifest: dict, scene) -> bool:
     """Whether a run folder's manifest was written for this scene: by its hash, or, for a folder
     of an earlier version (whose hash covered every field), by what its recorded scene states."""
-    if manifest.get("scene_sha256") == scene_hash(scene):
-        return True
-    try:
-        return scene_from_dict(manifest["scene"]).stated() == scene.stated()
-    except (KeyError, TypeError, InvalidInput):  # no scene, or one this version no longer reads
-        return False
+    return manifest.get("scene_sha256") == scene_hash(scene) or stated_of(manifest.get("scene")) == scene.stated()
 
 
 def packing_key(scene) -> str:

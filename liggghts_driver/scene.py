@@ -324,6 +324,15 @@ def _build_table(table: str, cls, raw: dict, problems) -> Any:
         return None  # a required key is missing: already reported
 
 
+def stated_of(recorded) -> dict | None:
+    """What a recorded scene (a manifest's `scene`, perhaps written by an earlier version, before
+    options that default) states (`Scene.stated`); None if this version no longer reads it."""
+    try:
+        return scene_from_dict(recorded).stated()
+    except (TypeError, ValueError, AttributeError):
+        return None
+
+
 def scene_from_dict(data: dict, source: str | None = None) -> Scene:
     """Build and validate a scene from a dict of TOML tables; raise SceneError listing every problem."""
     problems: list[tuple[str, object, str]] = []
