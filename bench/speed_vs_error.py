@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 from pathlib import Path
 
 import matplotlib
@@ -71,11 +70,8 @@ def runs_table(study) -> pd.DataFrame:
 
 def welch(a: pd.Series, b: pd.Series) -> tuple[float, float]:
     """Difference of means a - b and the half-width of its Student-t 95% interval (Welch)."""
-    a, b = a.dropna(), b.dropna()
-    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
-    se = math.sqrt(va + vb)
-    dof = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1)) if se > 0 else 1.0
-    return float(a.mean() - b.mean()), float(stats.t.ppf(0.975, dof) * se)
+    ci = stats.ttest_ind(a.dropna(), b.dropna(), equal_var=False).confidence_interval(0.95)
+    return float((ci.low + ci.high) / 2), float((ci.high - ci.low) / 2)
 
 
 def compare(df: pd.DataFrame) -> pd.DataFrame:
