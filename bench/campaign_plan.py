@@ -23,6 +23,7 @@ import pandas as pd
 from analysis.io.store import jsonable
 from analysis.physics.calibration import cyclic_uncertainty
 from analysis.physics.coulomb import box_holds_cyclic_wedge
+from analysis.physics.statistics import t_interval
 from analysis.physics.design import pooled_sd, runs_for_difference, runs_for_exponent
 from analysis.reports.records import from_record
 from liggghts_driver.derived import derive
@@ -79,7 +80,7 @@ def target_scene(study, h0_m: float, strokes_m, cycles: int, phi: float, phi_w: 
                   "particle_steps_per_run": d.particle_steps_estimate}
 
 
-def plan(runs: pd.DataFrame, sd: dict, strokes_m, cost_run_core_h: float, theory_sd_deg: float) -> list[dict]:
+def plan(sd: dict, strokes_m, cost_run_core_h: float, theory_sd_deg: float) -> list[dict]:
     """Per question: the spread it rests on, the runs it needs, and their core-hours."""
     k = len(strokes_m)
     rows = []
@@ -149,7 +150,7 @@ def main() -> None:
     sd = spreads(runs)
     base = runs[runs["at_ref"] & runs["base_material"] & (runs["initial_slope_deg"] == 0) & (runs["lid_kg"] == 0)]
     phi = float(base["calib_phi_from_ratio_deg"].mean())
-    phi_se = float(base["calib_phi_from_ratio_deg"].std(ddof=1) / math.sqrt(len(base)))
+    phi_se = t_interval(base["calib_phi_from_ratio_deg"].dropna()).se
     phi_w = float(base["wall_friction_deg"].iloc[0])
     theory_sd = cyclic_uncertainty(phi, phi_w, [[phi_se ** 2, 0.0], [0.0, 0.0]])["beta_cyclic_deg_sd"]
     D = study.runs[0].scene.grains.diameter_m
@@ -157,7 +158,7 @@ def main() -> None:
     rate = float(pd.to_numeric(runs["particle_steps_per_s"]).median())
     _, target = target_scene(study, args.h0, strokes, args.cycles, phi, phi_w)
     cost_run_h = target["particle_steps_per_run"] / rate / 3600
-    rows = plan(runs, sd, strokes, cost_run_h, theory_sd)
+    rows = plan(sd, strokes, cost_run_h, theory_sd)
     total = campaign_core_hours(rows)
     summary = {"study": study.name, "runs_read": len(runs), "alpha": ALPHA, "power": POWER,
                "spreads": {k: {"sd": v[0], "dof": v[1]} for k, v in sd.items()},
