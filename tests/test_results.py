@@ -78,6 +78,14 @@ def test_a_record_is_rewritten_only_when_its_run_changed_and_keeps_what_a_flow_m
     assert update_records(study, root, measure=lambda f: {}) and update_records(study, root, measure=measure)
     assert study_records(study, root)[0][study.runs[0].id]["hdf5_sha256"] == "cafe" and len(calls) == 3
 
+    # the measure's code changed (its version): measured again, once
+    def measure_v2(f):
+        calls.append(f)
+        return {"version": 2, "row": {"n_cycles": 3}}
+
+    assert len(update_records(study, root, measure=measure_v2, version=2)) == 1
+    assert update_records(study, root, measure=measure_v2, version=2) == [] and len(calls) == 4
+
 
 def test_the_table_of_records_needs_no_run_folder(study, tmp_path):
     root = tmp_path / "runs"

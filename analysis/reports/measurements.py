@@ -17,7 +17,8 @@ import pandas as pd
 from scipy import stats
 
 from analysis.physics import calibration, coulomb
-from analysis.physics.convection import flowing_cells, mean_speed
+from analysis.physics.convection import cycle_displacements, flowing_cells, mean_speed
+from analysis.physics.fluxes import boundary_fluxes
 from analysis.io.h5md import Run, load
 from analysis.compute import LAYER_DIAMETERS, compute
 from analysis.physics.transient import slope_per_cycle, steady_window
@@ -102,6 +103,19 @@ def flow_by_region(field, surface_x_m, surface_h_m, layer_m) -> dict:
     return out
 
 
+def steady_boundary_fluxes(steady_run: Run, steady, h_mean, row: dict, diameter_m: float) -> dict:
+    """`analysis.physics.fluxes.boundary_fluxes` of the steady window's cycles (phase 0), layers
+    LAYER_DIAMETERS thick, the band at the push's failure angle (the pull's where the push has
+    none), bins of D/2 along each section gathering the samples within D of it."""
+    start, step = cycle_displacements(steady_run.positions, steady.frames_per_cycle)
+    alpha = row.get("alpha_push_deg", np.nan)
+    if not np.isfinite(alpha):
+        alpha = row.get("alpha_pull_deg", np.nan)
+    wall = 0.0 if steady.wall_x is None else float(np.nanmedian(steady.wall_x[::steady.frames_per_cycle]))
+    return boundary_fluxes(start, step, steady.surface_x, h_mean, alpha, LAYER_DIAMETERS * diameter_m,
+                           0.5 * diameter_m, diameter_m, wall_x_m=wall)
+
+
 def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
     """Measure one run from its HDF5 file.
 
@@ -114,13 +128,15 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
     0); speed (mean `cell_speed` over the window's cells; speed_raw without the noise
     correction), roll_flux and counter_flux (`roll_fluxes`, m^2/cycle), D_xx, D_zz (+ _err) of
     the window; alpha_push_deg, alpha_pull_deg (median over the window's cycles); the
-    `flow_by_region` numbers; the first cycle's calibration (`calib_*`: P_passive_rel,
+    `flow_by_region` numbers; the boundary fluxes (`steady_boundary_fluxes`: flux_wall,
+    flux_surface, flux_band with _se, _section, _share, and bulk_flux_share); the first cycle's calibration (`calib_*`: P_passive_rel,
     P_active_rel, phi_from_ratio_deg); inertial_number_band_median (`analysis.physics.inertial`);
     and the run's wall time and particle-steps/s."""
     run = load(path)
     full = compute(run)
     c0 = steady_window(full.n_cycles)
-    steady = compute(from_cycle(run, c0))
+    steady_run = from_cycle(run, c0)
+    steady = compute(steady_run)
     per_cycle = slope_per_cycle(full.surface).to_frame()
     if full.force is not None:
         f = full.force[full.force["complete"]]
@@ -163,6 +179,7 @@ def measure_run(path) -> tuple[dict, pd.DataFrame, dict]:
     with np.errstate(invalid="ignore"):
         h_mean = np.nanmean(steady.surface_h[::steady.frames_per_cycle], axis=0)
     row.update(flow_by_region(steady.field, steady.surface_x, h_mean, LAYER_DIAMETERS * diameter))
+    row.update(steady_boundary_fluxes(steady_run, steady, h_mean, row, diameter))
     try:
         cal = calibration.measure(run)
         row.update({f"calib_{k}": cal[k] for k in ("P_passive_rel", "P_active_rel", "phi_from_ratio_deg")})

@@ -18,6 +18,7 @@ from analysis.io.store import jsonable
 from analysis.physics.convection import MeanField
 from analysis.reports.measurements import measure_run
 
+MEASURE_VERSION = 2     # raised when measure_run's numbers change: records of an older one are measured again
 POSITION_DECIMALS = 6   # m: 1 um
 FIELD_DECIMALS = 9      # m per cycle
 PACKING = ("positions_last_xz_m", "radius_m", "wall_x_last_m")
@@ -86,7 +87,7 @@ def measured_record(hdf5_path, figures: bool = True) -> dict:
     """Measure a run from its HDF5 file into the JSON-able record kept under `measured`; without
     `figures`, only its numbers (some 5 kB instead of some 50)."""
     row, per_cycle, analyses = measure_run(hdf5_path)
-    out = {"row": row, "per_cycle": {"cycle": [int(c) for c in per_cycle.index],
+    out = {"version": MEASURE_VERSION, "row": row, "per_cycle": {"cycle": [int(c) for c in per_cycle.index],
                                      **{c: per_cycle[c].tolist() for c in per_cycle.columns}}}
     if figures:
         drawn = {k: figure_record(v, DRAWN[k]) for k, v in analyses.items()}

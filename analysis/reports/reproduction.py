@@ -402,6 +402,8 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
               f"{pe_fit['exponent']:.2f} (SE {pe_fit['exponent_err']:.2f}; "
               f"{_verdict(pe_fit['exponent'], pe_fit['exponent_err'], (0, 1), pe_fit['points'] - 2)}): "
               "an exponent of 0 is a Peclet number independent of the stroke.")
+    if "flux_wall" in sweep and sweep["flux_wall"].notna().sum() >= 2:
+        boundary_flux_table(doc, sweep)
     doc.p(f"Diffusion: over the sweep's runs D_xx ~ speed^{d_fit['exponent']:.2f} (SE "
           f"{d_fit['exponent_err']:.2f}, {d_fit['points']} runs; D is the MSD slope of the "
           "displacements about the local mean flow, `analysis.physics.diffusion`). An exponent of 1 means a "
@@ -435,9 +437,11 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
         t = mat["theory"] if mat else None
         cyc = "" if t is None else ("none" if t["cyclic_reason"] else f"{t['beta_cyclic_deg']:.1f} deg")
         rows.append([s, f"{mat['phi']:.1f}" if mat else "", cyc, _pm(g["share_bulk"]),
+                     _pm(g.get("bulk_flux_share", pd.Series(dtype=float))),
                      _pm(g["speed_bulk"] * 1e3), _pm(g["speed_surface"] * 1e3), _pm(g["beta_steady_deg"])])
-    doc.table(["setting", "phi (deg), calibrated", "beta_cyclic", "bulk share", "bulk speed (mm/cycle)",
-               "surface speed (mm/cycle)", "steady beta (deg)"], rows)
+    doc.table(["setting", "phi (deg), calibrated", "beta_cyclic", "bulk share of the speed",
+               "bulk share of the circulation", "bulk speed (mm/cycle)", "surface speed (mm/cycle)",
+               "steady beta (deg)"], rows)
     high = ctx.materials.get(False)
     if not (high and ctx.base):
         return
@@ -457,6 +461,14 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
             f"{high['phi_w']:g} deg ({domain}): {_pm(b)}, against {_pm(a)} at phi = "
             f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
             f"{len(b)} and {len(a)} runs).")
+    fa = compare[compare["setting"] == ctx.base["setting"]].get("bulk_flux_share", pd.Series(dtype=float)).dropna()
+    fb = compare[compare["setting"] == high["setting"]].get("bulk_flux_share", pd.Series(dtype=float)).dropna()
+    if len(fa) >= 2 and len(fb) >= 2:
+        ft = stats.ttest_ind(fb, fa, equal_var=False)
+        doc.number("bulk_flux_share.base", fa, "")
+        doc.number("bulk_flux_share.second_material", fb, "", welch_t=float(ft.statistic), p_value=float(ft.pvalue))
+        text += (f" Counted as flux (the share of the circulation leaving the boundary layers): {_pm(fb)} "
+                 f"against {_pm(fa)} (Welch t = {ft.statistic:.2f}, p = {ft.pvalue:.2g}).")
     doc.p(text)
     doc.finding("Localised or bulk flow: " + text)
 
@@ -492,6 +504,40 @@ def _starts(ctx: Context) -> pd.DataFrame:
 
 
 # ---------------------------------------------------------------------------------------------
+def boundary_flux_table(doc: "Doc", sweep: pd.DataFrame) -> None:
+    """Per stroke: the flux in the wall, surface and band layers and the share of the circulation
+    that passes through the bulk (`analysis.physics.fluxes`), with the local exponents of the
+    layer fluxes between neighbouring strokes."""
+    names = {"wall": "down the wall", "surface": "down the free surface", "band": "up the band"}
+    rows = []
+    for a, g in sweep.groupby("amplitude_m"):
+        rows.append([f"{a * 1e3:g}", int(g["flux_wall"].notna().sum()), _pm(g["roll_flux"] * 1e6),
+                     *(_pm(g[f"flux_{b}"] * 1e6) for b in names), _pm(g["bulk_flux_share"])])
+        for b in names:
+            doc.number(f"sweep.flux_{b}[x0={a * 1e3:g} mm]", g[f"flux_{b}"], "m^2/cycle")
+        doc.number(f"sweep.bulk_flux_share[x0={a * 1e3:g} mm]", g["bulk_flux_share"], "")
+    doc.table(["x0 (mm)", "runs with a roll", "roll flux (mm^2/cycle)",
+               *(f"{n} (mm^2/cycle)" for n in names.values()), "bulk share of the circulation"], rows)
+    agg = sweep.groupby("amplitude_m")[[f"flux_{b}" for b in names]].agg(["mean", "sem"])
+    parts = []
+    for b, n in names.items():
+        m = agg[(f"flux_{b}", "mean")]
+        loc = local_exponents(m.index, m.to_numpy(), agg[(f"flux_{b}", "sem")].to_numpy()).dropna()
+        if len(loc):
+            parts.append(f"{n}: " + ", ".join(f"{r.exponent:.2f} (SE {r.exponent_err:.2f}, {r.x_from * 1e3:g} to "
+                                              f"{r.x_to * 1e3:g} mm)" for r in loc.itertuples()))
+    doc.p("The flux the paper's three localised flows carry, counted from the grains' displacements per "
+          "cycle over the steady window through a section of each boundary layer (3 D thick): at half "
+          "the height at the wall, halfway between the wall and the band's top under the free surface, "
+          "and across the band at its middle (`analysis.physics.fluxes`; > 0 in the paper's sense, "
+          "< 0 where the layer's grains go the other way). A run counts when its flow goes down the "
+          "wall and toward the wall under the surface (the paper's roll); the bulk share is 1 - "
+          "max(smallest layer flux, 0) / the largest section flux, the share of the circulation whose "
+          "streamlines leave the layers somewhere round the loop."
+          + (" Local exponents of the layer fluxes between neighbouring strokes: " + "; ".join(parts) + "."
+             if parts else ""))
+
+
 # numbers as text
 
 def _sem(values) -> float:

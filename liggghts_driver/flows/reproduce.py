@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.reports.records import from_record, measured_record
+from analysis.reports.records import MEASURE_VERSION, from_record, measured_record
 from analysis.reports.reproduction import Measured, write_report
 
 from ..derived import derive
@@ -113,7 +113,7 @@ def collect(study: Study, root=DEFAULT_ROOT):
     (`analysis.reports.records.measured_record`) and its record written, so the records grow
     with the runs and the report can be rewritten where the run folders are gone."""
     table = roles(study)
-    update_records(study, root, measure=lambda folder: measured_record(hdf5_path(folder)))
+    update_records(study, root, measure=lambda folder: measured_record(hdf5_path(folder)), version=MEASURE_VERSION)
     records, missing = study_records(study, root)
     rows, per_cycle, analyses = [], {}, {}
     for run_id, rec in records.items():

@@ -66,10 +66,12 @@ def is_current(record: dict | None, manifest: dict) -> bool:
         and record.get("hdf5_sha256") == ((manifest.get("file_sha256") or {}).get(hdf5) if hdf5 else None)
 
 
-def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, runs=None) -> list[Path]:
+def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, runs=None,
+                   version=None) -> list[Path]:
     """Write the record of every done run folder of the study (or of `runs`, StudyRuns of it)
-    whose record is missing or out of date; `measure(folder) -> dict` adds a flow's numbers under `measured` (a record without them
-    is rewritten when `measure` is given). Return the paths written."""
+    whose record is missing or out of date; `measure(folder) -> dict` adds a flow's numbers under
+    `measured` (a record without them, or whose `measured["version"]` is not `version`, is
+    measured again when `measure` is given: the measure's code changed). Return the paths written."""
     if runs is None:
         from .adopt import adopt_earlier_ids
 
@@ -82,7 +84,8 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
             continue
         path = record_path(study, run.id, root)
         old = read_record(path)
-        if is_current(old, manifest) and (measure is None or old.get("measured")):
+        measured = old.get("measured") if old else None
+        if is_current(old, manifest) and (measure is None or (measured and measured.get("version") == version)):
             continue
         rec = make_record(study, run, manifest)
         if measure is not None:
