@@ -159,6 +159,26 @@ def test_cluster_np_sets_every_run_and_the_example_studies_load(study_dir):
         assert load_study(path).runs
 
 
+def test_a_local_schedule_starts_no_more_mpi_ranks_than_the_cores_free_and_starves_no_large_run(study_dir):
+    from liggghts_driver.study.schedule import _Schedule
+
+    runs = load_study(write_study(study_dir / "s.toml", grid={"model.seed": [1, 2]},
+                                  runs=[{"numerics.np": 1}, {"numerics.np": 2}])).runs
+    assert [r.scene.numerics.np for r in runs] == [1, 1, 2, 2]
+
+    def names(popped):
+        return [(r.scene.numerics.np, r.scene.model.seed) for r, _ in popped]
+
+    sched = _Schedule(runs, {}, reuse_packing=False)
+    assert names(sched.pop_ready(2)) == [(1, 1), (1, 2)]       # two one-rank runs fill 2 cores
+    assert names(sched.pop_ready(1, busy=True)) == []           # a 2-rank run waits for both
+    assert names(sched.pop_ready(2, busy=False)) == [(2, 1)]
+    assert names(sched.pop_ready(0, busy=True)) == []
+    sched = _Schedule(runs[2:], {}, reuse_packing=False)
+    assert names(sched.pop_ready(1, busy=False)) == [(2, 1)]   # larger than the machine: alone
+    assert names(_Schedule(runs, {}, reuse_packing=False).pop_ready(None)) == [(1, 1), (1, 2), (2, 1), (2, 2)]
+
+
 def test_batch_workers_retire_before_their_walltime_unless_it_is_too_short_to():
     from liggghts_driver.study.cluster import worker_lifetime_s
 

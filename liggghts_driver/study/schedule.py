@@ -15,7 +15,7 @@ from .. import checkpoints
 from ..derived import derive
 from ..runfolder import SETTLED_FILE, read_manifest
 from ..runner import same_scene
-from .cluster import open_client
+from .cluster import machine_cores, open_client
 from .spec import DEFAULT_ROOT, Study, StudyInterrupted, StudyRun
 from .adopt import adopt_earlier_ids
 from .results import update_records
@@ -80,8 +80,20 @@ class _Schedule:
                 self.leaders[key] = run
                 self.ready.append((run, None))
 
-    def pop_ready(self) -> list[tuple[StudyRun, Path | None]]:
-        out, self.ready = self.ready, []
+    def pop_ready(self, free_cores: int | None = None, busy: bool = False) -> list[tuple[StudyRun, Path | None]]:
+        """The runs that may start, in order, as long as their MPI ranks fit in `free_cores` (None:
+        no limit); a run larger than what is free waits, and the runs behind it too, so that it is
+        not starved. A run larger than the machine starts when nothing else is `busy`."""
+        if free_cores is None:
+            out, self.ready = self.ready, []
+            return out
+        out = []
+        while self.ready:
+            np_ = self.ready[0][0].scene.numerics.np
+            if np_ > free_cores and (busy or out):
+                break
+            out.append(self.ready.pop(0))
+            free_cores -= np_
         return out
 
     def finished(self, run: StudyRun, settled: Path | None) -> None:
@@ -205,8 +217,12 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
         unstarted = before.unstarted + 1 if before and m.get("started") == before.started else 0
         submitted[run.id] = _Submitted(packing, _last_checkpoint(study_dir / run.id), m.get("started"), unstarted)
 
+    # a local cluster's runs share this machine's cores: no more MPI ranks at once than it has
+    budget = machine_cores() if cluster is not None and not batch else None
+
     def submit():
-        for run, packing in schedule.pop_ready():
+        free = None if budget is None else budget - sum(r.scene.numerics.np for r in in_flight.values())
+        for run, packing in schedule.pop_ready(free, busy=bool(in_flight)):
             submit_run(run, packing)
 
     try:
