@@ -225,7 +225,21 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
           f"{_phi_w_sensitivity(ctx.base):.1f} deg (docs/calibration.md: the joint fit does not pin "
           "phi_w down), so a slope that differs from beta_cyclic here may still agree with it at "
           "another phi_w.")
-    doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts) + ".")
+    phi, phi_se = ctx.base["phi"], ctx.base["phi_err"]
+    repose = []
+    for slope, g in starts.groupby("initial_slope_deg"):
+        v = g["beta_steady_deg"].dropna()
+        repose.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start {_against(v, phi, phi_se)}")
+        if len(v) > 1 and np.isfinite(phi_se):
+            c = compare_to_theory(v, phi, phi_se)
+            doc.number(f"base.beta_steady_minus_phi_deg.start_{slope:g}", value=c.difference, sd=c.combined_sd,
+                       unit="deg", p_value=c.p_value, n=c.n)
+    doc.p(f"The other alternative, the angle of repose: in Coulomb's reading the steepest stable slope "
+          f"is phi itself (the paper's condition beta < phi), here {phi:.1f} deg (standard error "
+          f"{phi_se:.1f}): " + "; ".join(repose) + ". The angle of repose of the pile under vibration is "
+          "not measured by this project.")
+    doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts)
+                + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + ".")
 
 
 def hardening_section(doc: "Doc", ctx: Context) -> None:
