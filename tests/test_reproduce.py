@@ -17,6 +17,7 @@ from analysis.physics.convection import MeanField, stream_function
 from analysis.reports.measurements import (cell_speed, flow_by_region, local_exponents, power_law,
                                    roll_fluxes, steady_window)
 from analysis.reports.reproduction import FIGURES
+from analysis.reports.records import MEASURE_VERSION
 from liggghts_driver.flows.reproduce import roles, study_file
 from liggghts_driver.study import load_study
 from tests.synthetic_roll import A, H, L, roll_velocity
@@ -135,6 +136,12 @@ def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
         assert rec["cost"]["core_s"] > 0 and rec["provenance"]["git_commit"] is not None
         assert len(rec["measured"]["per_cycle"]["beta_deg"]) == rec["measured"]["row"]["n_cycles"] + 1
         assert "path" not in rec["metrics"]
+        assert rec["measured"]["version"] == MEASURE_VERSION
+        # the boundary fluxes are measured (null where the roll does not turn the paper's way)
+        row = rec["measured"]["row"]
+        assert {f"flux_{b}{k}" for b in ("wall", "surface", "band") for k in ("", "_se", "_share")} <= set(row)
+        share = row["bulk_flux_share"]
+        assert share is None or 0.0 <= share <= 1.0
     # the report's headline numbers, machine-readable, each ensemble with its n and t interval
     summary = json.loads(report.with_suffix(".json").read_text(), parse_constant=_no_constant)
     numbers = {n["key"]: n for n in summary["numbers"]}
