@@ -60,7 +60,7 @@ def spreads(runs: pd.DataFrame) -> dict:
     ref = runs[runs["at_ref"] & runs["base_material"] & (runs["lid_kg"] == 0)]
     out["beta_steady_deg"] = pooled_sd(g["beta_steady_deg"] for _, g in ref.groupby("initial_slope_deg"))
     flat = runs[runs["at_ref"] & (runs["initial_slope_deg"] == 0) & (runs["lid_kg"] == 0)]
-    out["share_bulk"] = pooled_sd(g["share_bulk"] for _, g in flat.groupby("base_material"))
+    out["bulk_flux_share"] = pooled_sd(g["bulk_flux_share"] for _, g in flat.groupby("base_material"))
     return out
 
 
@@ -112,8 +112,9 @@ def plan(sd: dict, strokes_m, cost_run_core_h: float, theory_sd_deg: float) -> l
     s, dof = sd["log_speed_over_D"]
     add("3. diffusion against convection", f"Peclet exponent 0 against 1 over {k} strokes", s, dof,
         runs_for_exponent(s, strokes_m, 1.0), 0, "the sweep's runs of question 2: no runs of its own")
-    s, dof = sd["share_bulk"]
-    add("4. bulk against localised flow", f"bulk share, two ensembles {SHARE_RESOLUTION:g} apart (two-sample t)",
+    s, dof = sd["bulk_flux_share"]
+    add("4. bulk against localised flow", f"bulk share of the circulation, two ensembles {SHARE_RESOLUTION:g} "
+        "apart (two-sample t)",
         s, dof, runs_for_difference(s, SHARE_RESOLUTION, two_sample=True), 2,
         "inside and outside the domain of the cyclic solution")
     s, dof = sd["log_speed"]
