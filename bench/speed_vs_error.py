@@ -30,6 +30,7 @@ import pandas as pd  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from analysis.io.store import jsonable  # noqa: E402
+from analysis.physics.design import pooled_sd  # noqa: E402
 from analysis.reports.records import measured_record  # noqa: E402
 from liggghts_driver.flows.postprocess import after_run  # noqa: E402
 from liggghts_driver.runfolder import hdf5_path  # noqa: E402
@@ -45,6 +46,21 @@ OBSERVABLES = {  # measured steady-window column -> label
 }
 
 
+# the knobs whose settings trade cost for fidelity, and which way is the more faithful
+FAITHFUL = {"numerics.max_overlap": min, "numerics.rayleigh_fraction": min, "bulldozer.period_s": max}
+SCENE_DEFAULTS = {"numerics.rayleigh_fraction": 0.15, "numerics.np": 1}
+
+
+def scene_value(scene: dict, key: str):
+    """A dotted key of a recorded scene (the stated fields), its default where the scene is silent."""
+    node = scene
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return SCENE_DEFAULTS.get(key)
+        node = node[part]
+    return node
+
+
 def setting_label(overrides: dict) -> str:
     rest = {k.split(".")[-1]: v for k, v in overrides.items() if k != "model.seed"}
     return ", ".join(f"{k}={v}" for k, v in rest.items()) or "base"
@@ -57,6 +73,7 @@ def runs_table(study) -> pd.DataFrame:
     for run_id, rec in records.items():
         cost = rec.get("cost") or {}
         row = {"run_id": run_id, "setting": setting_label(rec["overrides"]), **cost,
+               **{k: scene_value(rec.get("scene") or {}, k) for k in (*FAITHFUL, "numerics.np")},
                "cycles": cost.get("cycles"),
                "spheres_per_grain": (rec.get("derived") or {}).get("spheres_per_grain", 1)}
         row.update({k: (np.nan if v is None else v) for k, v in (rec.get("measured") or {}).get("row", {}).items()
@@ -74,11 +91,12 @@ def welch(a: pd.Series, b: pd.Series) -> tuple[float, float]:
     return float((ci.low + ci.high) / 2), float((ci.high - ci.low) / 2)
 
 
-def compare(df: pd.DataFrame) -> pd.DataFrame:
+def compare(df: pd.DataFrame, reference: str | None = None, pooled: bool = False) -> pd.DataFrame:
     """Per setting: cost, and per observable the mean, the SD and the error against the reference
-    (the first setting) in the reference's SDs, with its t 95% half-width."""
+    (the first setting, or `reference`) in the reference's SDs (`pooled`: in the SD pooled over
+    the settings of `df`, steadier than one ensemble's), with its t 95% half-width."""
     settings = [s for s in df["setting"].cat.categories if (df["setting"] == s).any()]
-    ref = df[df["setting"] == settings[0]]
+    ref = df[df["setting"] == (reference or settings[0])]
     rows = []
     for name in settings:
         g = df[df["setting"] == name]
@@ -88,7 +106,8 @@ def compare(df: pd.DataFrame) -> pd.DataFrame:
                "particle_steps_per_s": g["particle_steps_per_s"].median(),
                "grain_steps_per_s": (g["particle_steps_per_s"] / g["spheres_per_grain"]).median()}
         for col in OBSERVABLES:
-            spread = ref[col].std(ddof=1)
+            spread = (pooled_sd(gg[col] for _, gg in df.groupby("setting", observed=True))[0] if pooled
+                      else ref[col].std(ddof=1))
             diff, half = welch(g[col], ref[col]) if len(g) > 1 and len(ref) > 1 else (np.nan, np.nan)
             row[col] = g[col].mean()
             row[col + ".sd"] = g[col].std(ddof=1)
@@ -99,6 +118,46 @@ def compare(df: pd.DataFrame) -> pd.DataFrame:
     out = pd.DataFrame(rows)
     out["cost_vs_ref"] = out["core_s_per_cycle"] / out["core_s_per_cycle"].iloc[0]
     return out
+
+
+def knob_verdicts(df: pd.DataFrame) -> list[dict]:
+    """Per knob of FAITHFUL: the settings that move only it from the first setting (that one
+    included), each against the most faithful of them (errors in the run-to-run SD pooled over
+    them), and the
+    cheapest whose every observable lies within 1 SD of it (the point estimate; the t 95%
+    half-width says how well that is resolved)."""
+    first = df[df["setting"] == df["setting"].cat.categories[0]].iloc[0]
+    out = []
+    for knob, most in FAITHFUL.items():
+        others = [k for k in (*FAITHFUL, "numerics.np") if k != knob]
+        fam = df[np.logical_and.reduce([df[k] == first[k] for k in others])]
+        values = sorted(fam[knob].dropna().unique())
+        if len(values) < 2:
+            continue
+        faithful = most(values)
+        ref = fam.loc[fam[knob] == faithful, "setting"].iloc[0]
+        table = compare(fam.assign(setting=fam["setting"].cat.remove_unused_categories()), reference=ref, pooled=True)
+        table["value"] = [fam.loc[fam["setting"] == s, knob].iloc[0] for s in table["setting"]]
+        within = table[table["max_abs_err"] <= 1.0]
+        choice = within.sort_values("core_s_per_cycle").iloc[0] if len(within) else None
+        out.append({"knob": knob, "most_faithful": faithful, "reference_setting": str(ref),
+                    "settings": table.astype({"setting": str}).to_dict(orient="records"),
+                    "cheapest_within_1_sd": None if choice is None else choice["value"]})
+    return out
+
+
+def verdict_markdown(verdicts: list[dict]) -> str:
+    lines = []
+    for v in verdicts:
+        lines.append(f"\n{v['knob']}: against the most faithful {v['most_faithful']:g} "
+                     f"(errors in run-to-run SDs pooled over these settings, Welch t 95%)")
+        for r in v["settings"]:
+            errs = ", ".join(f"{OBSERVABLES[c].split(' (')[0]} {r[c + '.err']:+.2f} +/- {r[c + '.err_ci']:.2f}"
+                             for c in OBSERVABLES)
+            lines.append(f"- {r['value']:g}: {r['core_s_per_cycle']:.2f} core-s/cycle, largest |error| "
+                         f"{r['max_abs_err']:.2f} ({errs})")
+        lines.append(f"- cheapest within 1 SD on every observable: {v['cheapest_within_1_sd']}")
+    return "\n".join(lines)
 
 
 def figure(table: pd.DataFrame, path: Path) -> None:
@@ -155,14 +214,17 @@ def main() -> None:
     update_records(study, measure=measure)  # finished runs without an HDF5 file are left out
     df = runs_table(study)
     table = compare(df)
+    verdicts = knob_verdicts(df)
     figure(table, Path("docs/figures") / f"{study.name}.png")
     summary = {"study": study.name, "study_file": str(args.study), "runs_recorded": len(df),
                "runs_planned": len(study.runs), "reference": str(table["setting"].iloc[0]),
                "errors": "(mean - reference mean) / reference SD, +/- Welch t 95% half-width in the same unit",
-               "settings": jsonable(table.astype({"setting": str}).to_dict(orient="records"))}
+               "settings": jsonable(table.astype({"setting": str}).to_dict(orient="records")),
+               "knobs": jsonable(verdicts)}
     Path("docs", f"{study.name}.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(f"{study.name}: {len(df)} of {len(study.runs)} runs recorded")
     print(markdown(table))
+    print(verdict_markdown(verdicts))
 
 
 if __name__ == "__main__":
