@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from analysis.physics import coulomb
 from analysis.physics.coulomb import (InputError, active_force, active_limit, cyclic_root, cyclic_solution,
                               passive_force, passive_limit, to_newtons)
-from analysis.views.theory import PAPER_TABLE_1, write_figures
+from analysis.views.theory import PAPER_TABLE_1
 from liggghts_driver import cli
 
 rad = np.radians

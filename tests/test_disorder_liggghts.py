@@ -74,7 +74,7 @@ def test_rough_face_moves_with_the_wall_and_grips_the_pile(tiny_dict, tmp_path):
     scene, d, _ = run(tiny_dict, tmp_path / "rough", {**over, "bulldozer.rough_face": True})
     face = list(iter_frames(tmp_path / "rough" / "run" / "face.dump"))
     assert [f.step for f in face] == [k * d.steps_per_half_cycle for k in range(5)]
-    D, A = scene.grains.diameter_m, scene.bulldozer.amplitude_m
+    A = scene.bulldozer.amplitude_m
     for k, f in enumerate(face):
         assert len(f.columns["id"]) == d.rough_face_count
         np.testing.assert_allclose(f.columns["x"] + f.columns["radius"], A if k % 2 else 0.0, atol=1e-9)
