@@ -181,3 +181,23 @@ def test_the_joint_fit_reaches_a_wall_friction_beyond_28_deg_and_stops_at_phi():
     P_p, P_a = passive_limit(25.0, 40.0)[1], active_limit(25.0, 40.0)[1]
     rough = fit_angles(P_p * np.exp(0.01 * z[0]), P_a * np.exp(0.01 * z[1]))
     assert rough["at_bound"] and rough["phi_w_deg"] == pytest.approx(rough["phi_deg"], abs=1e-6)
+
+
+def test_calibrate_first_seed_starts_the_realisations_there(tiny_dict, tmp_path, monkeypatch, capsys):
+    import json
+
+    from liggghts_driver import cli
+    from liggghts_driver.cli import calibrate as cli_calibrate
+    from tests.test_study import write_scene
+
+    seen = []
+
+    def fake(scene, out, seeds, progress=None):
+        seen.append((scene.model.seed, seeds, out))
+        return {"n": 0}
+
+    monkeypatch.setattr(cli_calibrate, "measure_angles", fake)
+    write_scene(tmp_path / "s.toml", tiny_dict)
+    assert cli.main(["calibrate", str(tmp_path / "s.toml"), "--seeds", "6", "--first-seed", "7",
+                     "--out", str(tmp_path / "c"), "--json"]) == 0
+    assert seen == [(7, 6, tmp_path / "c")] and json.loads(capsys.readouterr().out) == {"n": 0}

@@ -6,13 +6,15 @@ from pathlib import Path
 
 from ..errors import SceneError, UsageError
 from ..flows.calibrate import find_rolling_friction, measure_angles
-from ..scene import load_scene
+from ..scene import apply_overrides, load_scene, scene_from_dict
 
 
 def configure(p) -> None:
     p.add_argument("scene", help="scene file (TOML); its cycles and lid are ignored")
     p.add_argument("--seeds", type=int, default=3, help="realisations per measurement (default 3)")
     p.add_argument("--target-phi", type=float, help="find the rolling friction giving this macroscopic phi (deg)")
+    p.add_argument("--first-seed", type=int, help="seed of the first realisation (default the scene's): "
+                   "two calls with disjoint seeds run side by side")
     p.add_argument("--out", type=Path, help="folder of the calibration runs (default runs/<name>-calibration)")
     p.add_argument("--json", action="store_true")
 
@@ -21,6 +23,8 @@ def main(args) -> int:
     if args.seeds < 1:
         raise UsageError(f"--seeds = {args.seeds}: must be >= 1")
     scene = load_scene(args.scene)
+    if args.first_seed is not None:
+        scene = scene_from_dict(apply_overrides(scene.to_dict(), {"model.seed": args.first_seed}))
     out = args.out or Path("runs") / f"{scene.name}-calibration"
     if args.target_phi is not None:
         if not 0 < args.target_phi < 89:
