@@ -179,6 +179,21 @@ def test_a_local_schedule_starts_no_more_mpi_ranks_than_the_cores_free_and_starv
     assert names(_Schedule(runs, {}, reuse_packing=False).pop_ready(None)) == [(1, 1), (1, 2), (2, 1), (2, 2)]
 
 
+def test_grid_first_order_runs_every_setting_of_a_seed_before_the_next_seed_with_the_same_ids(study_dir):
+    kw = dict(grid={"model.seed": [1, 2]}, runs=[{"bulldozer.amplitude_m": 0.003}, {"bulldozer.amplitude_m": 0.004}])
+    runs_first = load_study(write_study(study_dir / "a.toml", **kw)).runs
+    path = write_study(study_dir / "b.toml", **kw)
+    path.write_text('order = "grid-first"\n' + path.read_text())
+    grid_first = load_study(path).runs
+    assert [(r.scene.model.seed, r.scene.bulldozer.amplitude_m) for r in grid_first] == [
+        (1, 0.003), (1, 0.004), (2, 0.003), (2, 0.004)]
+    assert sorted(r.id for r in grid_first) == sorted(r.id for r in runs_first)
+    path.write_text(path.read_text().replace("grid-first", "by-seed"))
+    with pytest.raises(StudyError) as err:
+        load_study(path)
+    assert "order" in [p[2] for p in err.value.problems]
+
+
 def test_batch_workers_retire_before_their_walltime_unless_it_is_too_short_to():
     from liggghts_driver.study.cluster import worker_lifetime_s
 

@@ -9,6 +9,11 @@ A study file (TOML) names a base scene and the overrides applied to it, by dotte
     "material.wall_friction_deg" = 0
     [cluster]                                 # kind = local | slurm | pbs, workers, cores, memory, ...
 
+Runs go in the order [[runs]] x [grid] (each [[runs]] entry with every grid combination), or with
+`order = "grid-first"` the other way round (every [[runs]] entry for the first grid combination,
+then for the next): with seeds in the grid, a study stopped part-way then has every setting with
+fewer seeds rather than some settings with all of them. The order changes no run id.
+
 Each run lives in `<root>/<study name>/<run id>/`, a run folder of `run_scene`; the id is a readable
 prefix of its overrides plus a hash of the resolved scene, so the same scene keeps its folder.
 Runs sharing a `packing_key` start from the settled pile of the first of them. The summary
@@ -119,13 +124,16 @@ class Study:
         return max(r.scene.numerics.np for r in self.runs)
 
 
+ORDERS = ("runs-first", "grid-first")
+
+
 def load_study(path: str | Path) -> Study:
     """Read a study file and expand it into validated runs; raise StudyError listing every problem."""
     path = Path(path)
     source = str(path)
     data = _read_toml(path, source)
     problems: list = []
-    known = ("name", "base", "grid", "runs", "cluster")
+    known = ("name", "base", "grid", "runs", "cluster", "order")
     for key in data:
         if key not in known:
             problems.append((None, {}, key, data[key], f"unknown key or table; known: {', '.join(known)}"))
@@ -144,7 +152,10 @@ def load_study(path: str | Path) -> Study:
         except TomlFileProblem as e:
             problems.append((None, {}, "base", data["base"], f"{e.rule} ({base_path})"))
     cluster = _cluster_spec(data.get("cluster", {}), problems)
-    combos = _override_sets(data.get("grid"), data.get("runs"), problems)
+    order = data.get("order", "runs-first")
+    if order not in ORDERS:
+        problems.append((None, {}, "order", order, f"must be one of {', '.join(ORDERS)}"))
+    combos = _override_sets(data.get("grid"), data.get("runs"), problems, grid_first=order == "grid-first")
     if problems:
         raise StudyError(problems, source)
     runs, duplicates = _expand(base, combos, cluster, problems)
@@ -194,8 +205,9 @@ def flatten(table: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _override_sets(grid, runs, problems) -> list[dict[str, Any]]:
-    """[[runs]] x [grid], in file order; one empty set when neither is given (the base alone)."""
+def _override_sets(grid, runs, problems, grid_first: bool = False) -> list[dict[str, Any]]:
+    """[[runs]] x [grid], in file order (`grid_first`: [grid] x [[runs]]); one empty set when
+    neither is given (the base alone)."""
     grid = {} if grid is None else grid
     runs = [{}] if runs is None else runs
     if not isinstance(grid, dict):
@@ -216,7 +228,10 @@ def _override_sets(grid, runs, problems) -> list[dict[str, Any]]:
     if problems:
         return []
     keys = list(grid)
-    return [{**r, **dict(zip(keys, combo))} for r in runs for combo in itertools.product(*grid.values())]
+    combos = list(itertools.product(*grid.values()))
+    if grid_first:
+        return [{**r, **dict(zip(keys, combo))} for combo in combos for r in runs]
+    return [{**r, **dict(zip(keys, combo))} for r in runs for combo in combos]
 
 
 def _expand(base: dict, combos, cluster: ClusterSpec, problems) -> tuple[list[StudyRun], list[str]]:
