@@ -106,13 +106,20 @@ def flow_by_region(field, surface_x_m, surface_h_m, layer_m) -> dict:
 def steady_boundary_fluxes(steady_run: Run, steady, h_mean, row: dict, diameter_m: float) -> dict:
     """`analysis.physics.fluxes.boundary_fluxes` of the steady window's cycles (phase 0), layers
     LAYER_DIAMETERS thick, the band at the push's failure angle (the pull's where the push has
-    none), bins of D/2 along each section gathering the samples within D of it."""
+    none), bins of D/2 along each section gathering the samples within D of it; each sample
+    weighted by its grain's x-z area over the cycles and the pile's area fraction (the grains'
+    area over the area under the mean free surface, wall to far end)."""
     start, step = cycle_displacements(steady_run.positions, steady.frames_per_cycle)
     alpha = row.get("alpha_push_deg", np.nan)
     if not np.isfinite(alpha):
         alpha = row.get("alpha_pull_deg", np.nan)
     wall = 0.0 if steady.wall_x is None else float(np.nanmedian(steady.wall_x[::steady.frames_per_cycle]))
-    return boundary_fluxes(start, step, steady.surface_x, h_mean, alpha, LAYER_DIAMETERS * diameter_m,
+    area = math.pi * np.asarray(steady.radius, float) ** 2
+    ok = np.isfinite(h_mean)
+    pile = float(np.trapezoid(h_mean[ok], steady.surface_x[ok])) + float(h_mean[ok][0]) * (steady.surface_x[ok][0] - wall)
+    fraction = float(np.nansum(area)) / pile
+    weight = area[None, :] / (start.shape[0] * fraction)
+    return boundary_fluxes(start, step, weight, steady.surface_x, h_mean, alpha, LAYER_DIAMETERS * diameter_m,
                            0.5 * diameter_m, diameter_m, wall_x_m=wall)
 
 

@@ -18,7 +18,7 @@ from analysis.io.store import jsonable
 from analysis.physics.convection import MeanField
 from analysis.reports.measurements import measure_run
 
-MEASURE_VERSION = 2     # raised when measure_run's numbers change: records of an older one are measured again
+MEASURE_VERSION = 3     # raised when measure_run's numbers change: records of an older one are measured again
 POSITION_DECIMALS = 6   # m: 1 um
 FIELD_DECIMALS = 9      # m per cycle
 PACKING = ("positions_last_xz_m", "radius_m", "wall_x_last_m")

@@ -526,12 +526,14 @@ def boundary_flux_table(doc: "Doc", sweep: pd.DataFrame) -> None:
     rows = []
     for a, g in sweep.groupby("amplitude_m"):
         rows.append([f"{a * 1e3:g}", int(g["flux_wall"].notna().sum()), _pm(g["roll_flux"] * 1e6),
-                     *(_pm(g[f"flux_{b}"] * 1e6) for b in names), _pm(g["bulk_flux_share"])])
+                     *(_pm(g[f"flux_{b}"] * 1e6) for b in names), _pm(g["bulk_flux_share"]),
+                     _pm(g.get("flux_band_net", pd.Series(dtype=float)) * 1e6)])
         for b in names:
             doc.number(f"sweep.flux_{b}[x0={a * 1e3:g} mm]", g[f"flux_{b}"], "m^2/cycle")
         doc.number(f"sweep.bulk_flux_share[x0={a * 1e3:g} mm]", g["bulk_flux_share"], "")
     doc.table(["x0 (mm)", "runs with a roll", "roll flux (mm^2/cycle)",
-               *(f"{n} (mm^2/cycle)" for n in names.values()), "bulk share of the circulation"], rows)
+               *(f"{n} (mm^2/cycle)" for n in names.values()), "bulk share of the circulation",
+               "net across the band's section (mm^2/cycle)"], rows)
     agg = sweep.groupby("amplitude_m")[[f"flux_{b}" for b in names]].agg(["mean", "sem"])
     parts = []
     for b, n in names.items():
@@ -544,10 +546,12 @@ def boundary_flux_table(doc: "Doc", sweep: pd.DataFrame) -> None:
           "cycle over the steady window through a section of each boundary layer (3 D thick): at half "
           "the height at the wall, halfway between the wall and the band's top under the free surface, "
           "and across the band at its middle (`analysis.physics.fluxes`; > 0 in the paper's sense, "
-          "< 0 where the layer's grains go the other way). A run counts when its flow goes down the "
-          "wall and toward the wall under the surface (the paper's roll); the bulk share is 1 - "
+          "< 0 where the layer's grains go the other way). A run counts when its three sections carry "
+          "more flux of the paper's sense than against it; the bulk share is 1 - "
           "max(smallest layer flux, 0) / the largest section flux, the share of the circulation whose "
-          "streamlines leave the layers somewhere round the loop."
+          "streamlines leave the layers somewhere round the loop. The band's section runs from the static "
+          "zone to the free surface, so a steady roll crosses it net 0; its net flux (< 0: toward the "
+          "wall) is what the window is short of steady, to compare with the layer fluxes."
           + (" Local exponents of the layer fluxes between neighbouring strokes: " + "; ".join(parts) + "."
              if parts else ""))
 
