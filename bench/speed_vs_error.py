@@ -32,6 +32,7 @@ from scipy import stats  # noqa: E402
 from analysis.io.store import jsonable  # noqa: E402
 from analysis.physics.design import pooled_sd  # noqa: E402
 from analysis.reports.records import measured_record  # noqa: E402
+from liggghts_driver.derived import MAX_OVERLAP  # noqa: E402
 from liggghts_driver.flows.postprocess import after_run  # noqa: E402
 from liggghts_driver.runfolder import hdf5_path  # noqa: E402
 from liggghts_driver.study import load_study, run_study, study_records, update_records  # noqa: E402
@@ -48,7 +49,7 @@ OBSERVABLES = {  # measured steady-window column -> label
 
 # the knobs whose settings trade cost for fidelity, and which way is the more faithful
 FAITHFUL = {"numerics.max_overlap": min, "numerics.rayleigh_fraction": min, "bulldozer.period_s": max}
-SCENE_DEFAULTS = {"numerics.rayleigh_fraction": 0.15, "numerics.np": 1}
+SCENE_DEFAULTS = {"numerics.rayleigh_fraction": 0.15, "numerics.np": 1, "numerics.max_overlap": MAX_OVERLAP}
 
 
 def scene_value(scene: dict, key: str):
