@@ -186,7 +186,9 @@ class Numerics:
     max_overlap: float | None = spec(_rule(lambda v: 1e-4 <= v <= 0.1, "must lie within [1e-4, 0.1] (of D)"), None,
                                      doc="largest grain overlap allowed, in mean diameters, default 0.01: without "
                                          "[material] youngs_modulus_pa, the softest Young's modulus whose predicted "
-                                         "largest overlap stays within it is used (derived.py says how it is predicted)")
+                                         "largest overlap stays within it is used (derived.py says how it is predicted); "
+                                         "0.02 stays within 1 run-to-run SD of 0.005 at 0.6 of the default's cost "
+                                         "(docs/speed-vs-error.md)")
 
 
 @dataclass(frozen=True)
