@@ -205,4 +205,10 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     assert min(s.geometry.height_m for s in scenes) >= 20 * d
     assert sorted({s.bulldozer.amplitude_m / d for s in scenes}) == pytest.approx([1, 2, 3, 4])
     starts = {(s.geometry.initial_slope_deg, s.geometry.initial_slope_pivot) for s in scenes}
-    assert starts == {(0.0, "wall"), (11.4, "middle"), (25.0, "middle")}
+    # flat, at the calibrated pile's beta_cyclic (equal mass), and steeper
+    pooled = json.loads((ROOT / "runs" / "results" / "campaign-calibration" / "pooled.json").read_text())
+    at_beta = {a for a, pivot in starts if pivot == "middle" and a < 20}
+    assert len(at_beta) == 1 and at_beta.pop() == pytest.approx(pooled["beta_cyclic_deg"], abs=0.06)
+    assert starts >= {(0.0, "wall"), (25.0, "middle")} and len(starts) == 3
+    base_phi = {s.material.bulk_friction_deg for s in scenes if s.material.friction_deg == scenes[0].material.friction_deg}
+    assert len(base_phi) == 1 and base_phi.pop() == pytest.approx(pooled["phi_from_ratio_deg"], abs=0.06)
