@@ -200,6 +200,7 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     study = load_study(study_file("campaign"))
     scenes = [r.scene for r in study.runs]
     assert len(scenes) == 28 and all(s.bulldozer.until_steady for s in scenes)
+    assert all(s.bulldozer.steady_window_cycles >= 20 for s in scenes)  # 6 stopped rising slopes
     assert [wedge_warning(s) for s in scenes] == [None] * 28
     d = scenes[0].grains.diameter_m
     assert min(s.geometry.height_m for s in scenes) >= 20 * d
