@@ -35,6 +35,7 @@ from analysis.reports.records import measured_record  # noqa: E402
 from liggghts_driver.derived import MAX_OVERLAP  # noqa: E402
 from liggghts_driver.flows.postprocess import after_run  # noqa: E402
 from liggghts_driver.runfolder import hdf5_path  # noqa: E402
+from liggghts_driver.scene import scene_from_dict  # noqa: E402
 from liggghts_driver.study import load_study, run_study, study_records, update_records  # noqa: E402
 
 STUDY = Path("runs/studies/speed-vs-error-1000.toml")
@@ -49,17 +50,15 @@ OBSERVABLES = {  # measured steady-window column -> label
 
 # the knobs whose settings trade cost for fidelity, and which way is the more faithful
 FAITHFUL = {"numerics.max_overlap": min, "numerics.rayleigh_fraction": min, "bulldozer.period_s": max}
-SCENE_DEFAULTS = {"numerics.rayleigh_fraction": 0.15, "numerics.np": 1, "numerics.max_overlap": MAX_OVERLAP}
 
 
-def scene_value(scene: dict, key: str):
-    """A dotted key of a recorded scene (the stated fields), its default where the scene is silent."""
-    node = scene
-    for part in key.split("."):
-        if not isinstance(node, dict) or part not in node:
-            return SCENE_DEFAULTS.get(key)
-        node = node[part]
-    return node
+def scene_values(recorded: dict) -> dict:
+    """The knobs' values (FAITHFUL and numerics.np) a recorded scene ran with: its defaults where
+    it is silent, the default overlap budget where it leaves the budget unset."""
+    scene = scene_from_dict(recorded)
+    out = {k: getattr(getattr(scene, k.split(".")[0]), k.split(".")[1]) for k in (*FAITHFUL, "numerics.np")}
+    out["numerics.max_overlap"] = out["numerics.max_overlap"] or MAX_OVERLAP
+    return out
 
 
 def setting_label(overrides: dict) -> str:
@@ -74,7 +73,7 @@ def runs_table(study) -> pd.DataFrame:
     for run_id, rec in records.items():
         cost = rec.get("cost") or {}
         row = {"run_id": run_id, "setting": setting_label(rec["overrides"]), **cost,
-               **{k: scene_value(rec.get("scene") or {}, k) for k in (*FAITHFUL, "numerics.np")},
+               **scene_values(rec["scene"]),
                "cycles": cost.get("cycles"),
                "spheres_per_grain": (rec.get("derived") or {}).get("spheres_per_grain", 1)}
         row.update({k: (np.nan if v is None else v) for k, v in (rec.get("measured") or {}).get("row", {}).items()
@@ -98,6 +97,8 @@ def compare(df: pd.DataFrame, reference: str | None = None, pooled: bool = False
     the settings of `df`, steadier than one ensemble's), with its t 95% half-width."""
     settings = [s for s in df["setting"].cat.categories if (df["setting"] == s).any()]
     ref = df[df["setting"] == (reference or settings[0])]
+    spreads = {col: (pooled_sd(g[col] for _, g in df.groupby("setting", observed=True))[0] if pooled
+                     else ref[col].std(ddof=1)) for col in OBSERVABLES}
     rows = []
     for name in settings:
         g = df[df["setting"] == name]
@@ -107,8 +108,7 @@ def compare(df: pd.DataFrame, reference: str | None = None, pooled: bool = False
                "particle_steps_per_s": g["particle_steps_per_s"].median(),
                "grain_steps_per_s": (g["particle_steps_per_s"] / g["spheres_per_grain"]).median()}
         for col in OBSERVABLES:
-            spread = (pooled_sd(gg[col] for _, gg in df.groupby("setting", observed=True))[0] if pooled
-                      else ref[col].std(ddof=1))
+            spread = spreads[col]
             diff, half = welch(g[col], ref[col]) if len(g) > 1 and len(ref) > 1 else (np.nan, np.nan)
             row[col] = g[col].mean()
             row[col + ".sd"] = g[col].std(ddof=1)
@@ -124,9 +124,8 @@ def compare(df: pd.DataFrame, reference: str | None = None, pooled: bool = False
 def knob_verdicts(df: pd.DataFrame) -> list[dict]:
     """Per knob of FAITHFUL: the settings that move only it from the first setting (that one
     included), each against the most faithful of them (errors in the run-to-run SD pooled over
-    them), and the
-    cheapest whose every observable lies within 1 SD of it (the point estimate; the t 95%
-    half-width says how well that is resolved)."""
+    them), and the cheapest whose every observable lies within 1 SD of it (the point estimate;
+    the t 95% half-width says how well that is resolved)."""
     first = df[df["setting"] == df["setting"].cat.categories[0]].iloc[0]
     out = []
     for knob, most in FAITHFUL.items():

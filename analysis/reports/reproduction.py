@@ -527,7 +527,7 @@ def boundary_flux_table(doc: "Doc", sweep: pd.DataFrame) -> None:
     for a, g in sweep.groupby("amplitude_m"):
         rows.append([f"{a * 1e3:g}", int(g["flux_wall"].notna().sum()), _pm(g["roll_flux"] * 1e6),
                      *(_pm(g[f"flux_{b}"] * 1e6) for b in names), _pm(g["bulk_flux_share"]),
-                     _pm(g.get("flux_band_net", pd.Series(dtype=float)) * 1e6)])
+                     _pm(g["flux_band_net"] * 1e6)])
         for b in names:
             doc.number(f"sweep.flux_{b}[x0={a * 1e3:g} mm]", g[f"flux_{b}"], "m^2/cycle")
         doc.number(f"sweep.bulk_flux_share[x0={a * 1e3:g} mm]", g["bulk_flux_share"], "")

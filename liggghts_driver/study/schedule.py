@@ -3,6 +3,7 @@ pile), submitting them to Dask, collecting what ends, and stopping everything on
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import threading
 import time
@@ -84,9 +85,7 @@ class _Schedule:
         """The runs that may start, in order, as long as their MPI ranks fit in `free_cores` (None:
         no limit); a run larger than what is free waits, and the runs behind it too, so that it is
         not starved. A run larger than the machine starts when nothing else is `busy`."""
-        if free_cores is None:
-            out, self.ready = self.ready, []
-            return out
+        free_cores = math.inf if free_cores is None else free_cores
         out = []
         while self.ready:
             np_ = self.ready[0][0].scene.numerics.np
