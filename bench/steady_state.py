@@ -18,10 +18,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from analysis import coulomb  # noqa: E402
+from analysis.physics import coulomb  # noqa: E402
 from analysis import read_analysis  # noqa: E402
 from analysis.physics.transient import (ensemble, ensemble_stats, fit_exponential,  # noqa: E402
                                 peak_force_per_cycle, slope_per_cycle, steady_state)
+from liggghts_driver.flows.box import bulk_wall_friction  # noqa: E402
 from liggghts_driver.runfolder import hdf5_path  # noqa: E402
 from liggghts_driver.study import DEFAULT_ROOT, load_study, run_study, summary_table  # noqa: E402
 
@@ -41,10 +42,9 @@ OBSERVABLES = {
 
 def theory(study) -> tuple[float, coulomb.CyclicSolution]:
     """beta_cyclic of analysis.physics.coulomb for the base scene's macroscopic friction angles."""
-    material = study.runs[0].scene.material
-    phi_w = material.bulk_wall_friction_deg if material.bulk_wall_friction_deg is not None \
-        else material.wall_friction_deg
-    solution = coulomb.cyclic_solution(material.bulk_friction_deg, phi_w)
+    scene = study.runs[0].scene
+    phi_w = bulk_wall_friction(scene)
+    solution = coulomb.cyclic_solution(scene.material.bulk_friction_deg, phi_w)
     return phi_w, solution
 
 

@@ -28,6 +28,7 @@ def wedge_check(scene: Scene) -> BoxCheck | None:
 
 
 def bulk_wall_friction(scene: Scene) -> float:
+    """phi_w of the theory (deg): the stated bulk wall friction, else the contact wall friction."""
     mat = scene.material
     return mat.bulk_wall_friction_deg if mat.bulk_wall_friction_deg is not None else mat.wall_friction_deg
 
