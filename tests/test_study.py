@@ -523,9 +523,10 @@ def test_a_study_runs_through_slurm_batch_jobs(study_dir, slurm, monkeypatch):
               "the worker jobs were not cancelled with the cluster")
 
 
-# About 2 minutes of LIGGGHTS on one core, a checkpoint every cycle (some 6 s)
+# About 160 s of LIGGGHTS on one quiet core (80 s per 20 cycles), a checkpoint every cycle: it must
+# outlast a 1-minute job, which SLURM kills 66-88 s after its start (20 cycles finished inside one)
 WALLTIME_PILE = {"geometry.length_m": 0.16, "geometry.height_m": 0.05, "grains.diameter_m": 0.004,
-                 "material.youngs_modulus_pa": 2e7, "bulldozer.period_s": 1.0, "bulldozer.cycles": 20,
+                 "material.youngs_modulus_pa": 2e7, "bulldozer.period_s": 1.0, "bulldozer.cycles": 40,
                  "numerics.checkpoint_every_cycles": 1}
 
 
