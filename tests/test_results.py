@@ -44,8 +44,8 @@ def test_finished_runs_get_a_record_of_standard_json_and_the_others_none(study, 
     assert written[0].parent == root / "results" / study.name
     rec = json.loads(written[0].read_text(), parse_constant=lambda c: pytest.fail(f"{c} in the file"))
     assert rec["overrides"] == {"bulldozer.amplitude_m": 0.003}
-    assert rec["cost"] == {"wall_s": 12.5, "np": 2, "core_s": 25.0, "particle_steps_per_s": 1e6,
-                           "grains": 150, "cycles": 3}
+    assert rec["cost"] == {"wall_s": 12.5, "np": 2, "core_s": 25.0, "core_s_all_attempts": 25.0,
+                           "particle_steps_per_s": 1e6, "grains": 150, "cycles": 3}
     assert rec["metrics"] == {"beta_deg": 7.5, "D_xx": None}  # no machine path, NaN as null
     assert rec["hdf5_sha256"] == "beef" and rec["provenance"] == {"git_commit": "f00"}
     assert "screen_pid" not in rec
@@ -198,3 +198,67 @@ def test_folders_and_result_files_of_earlier_ids_are_adopted_once(study, tmp_pat
     assert renamed == [(f"{old0}.json", f"{study.runs[0].id}.json")]
     assert json.loads(rec.read_text())["run_id"] == study.runs[0].id == data["run_id"]
     assert running.is_dir() and not new1.exists()
+
+
+def test_the_cost_of_all_attempts_counts_every_leg_and_the_last_attempt_alone_is_core_s(study, tmp_path):
+    root = tmp_path / "runs"
+    folder = study.directory(root) / study.runs[0].id
+    _finish(folder, "2026-12-16T10:00:00+00:00", previous_attempts=[
+        {"status": "interrupted", "wall_s": 30.0}, {"status": "done", "wall_s": 7.5, "extended_from_cycle": 2}])
+    update_records(study, root)
+    cost = study_records(study, root)[0][study.runs[0].id]["cost"]
+    assert cost["core_s"] == 25.0 and cost["core_s_all_attempts"] == (12.5 + 30.0 + 7.5) * 2
+
+
+def _recorded_study(tmp_path, tiny_dict, until_steady):
+    from liggghts_driver.study.results import make_record, record_text
+    from liggghts_driver.study.schedule import _is_recorded
+
+    if until_steady:
+        tiny_dict["bulldozer"].update(cycles=10, until_steady=True, steady_window_cycles=3)
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    study = load_study(write_study(tmp_path / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.004]}))
+    return study, make_record, record_text, _is_recorded
+
+
+def test_a_run_recorded_on_another_machine_is_not_run_again_without_its_folder(tmp_path, tiny_dict):
+    from liggghts_driver.study import run_study
+
+    study, make_record, record_text, is_recorded = _recorded_study(tmp_path, tiny_dict, until_steady=False)
+    root = tmp_path / "runs"
+    for run in study.runs:
+        manifest = {"status": "done", "scene": run.scene.to_dict(), "scene_sha256": "elsewhere",
+                    "ended": "t", "wall_s": 1.0, "np": 1}
+        path = record_path(study, run.id, root)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(record_text(make_record(study, run, manifest)))
+    assert all(is_recorded(r, study_records(study, root)[0][r.id]) for r in study.runs)
+    result = run_study(study, root, progress=False)     # nothing to run: no cluster is started
+    assert result.ran == () and set(result.skipped) == {r.id for r in study.runs}
+    assert not any((study.directory(root) / r.id).exists() for r in study.runs)
+    # a record of another scene (the other stroke's) does not stand for this run
+    other = study_records(study, root)[0][study.runs[1].id]
+    assert not is_recorded(study.runs[0], other)
+    assert not is_recorded(study.runs[0], {**other, "status": "failed"}) and not is_recorded(study.runs[0], None)
+
+
+def test_an_until_steady_record_stands_for_its_run_when_it_stopped(tmp_path, tiny_dict):
+    study, make_record, _, is_recorded = _recorded_study(tmp_path, tiny_dict, until_steady=True)
+    run = study.runs[0]
+    ran = run.scene.to_dict()
+    ran["bulldozer"]["cycles"] = 4          # the recorded scene holds the cycles actually run
+
+    def record(**steady):
+        manifest = {"status": "done", "scene": ran, "scene_sha256": "legs", "ended": "t", "wall_s": 1.0}
+        if steady:
+            manifest["until_steady"] = steady
+        return make_record(study, run, manifest)
+
+    assert is_recorded(run, record(max_cycles=10, stopped="steady"))
+    assert not is_recorded(run, record(max_cycles=10, stopped=None))        # between two legs
+    assert not is_recorded(run, record(max_cycles=20, stopped="steady"))    # under another upper bound
+    assert is_recorded(run, record())           # a record from before records kept until_steady: ended early
+    ran["bulldozer"]["cycles"] = 10
+    assert is_recorded(run, record())           # ...and one that ran to the upper bound is the same scene
+    ran["bulldozer"]["cycles"] = 4
+    assert not is_recorded(study.runs[1], record(max_cycles=10, stopped="steady"))   # another stroke

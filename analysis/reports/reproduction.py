@@ -50,6 +50,9 @@ class Measured:
     missing: list
     projections: dict = field(default_factory=dict)   # label -> (runs, particle-steps)
     results: str = ""   # the folder of the result files the runs were read from
+    # phi (deg) of each seed of a calibration of the base pile apart from the runs, and its folder
+    calibration_phi_deg: tuple = ()
+    calibration_source: str = ""
 
 
 def write_report(m: Measured, path: Path) -> None:
@@ -98,7 +101,8 @@ class Context:
     def of(cls, m: Measured) -> "Context":
         runs = m.runs
         ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
-        return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref), m.per_cycle, m.analyses)
+        return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source),
+                   m.per_cycle, m.analyses)
 
     @property
     def base(self):
@@ -120,21 +124,25 @@ def _beta_cyclic_sd(phi, phi_w, phi_se, theory) -> float:
         return float("nan")
 
 
-def calibrate(ref: pd.DataFrame) -> dict:
+def calibrate(ref: pd.DataFrame, calibration_phi_deg=(), calibration_source: str = "") -> dict:
     """Per material: phi from the first cycle of its flat, free runs at the reference stroke
     (mean, SE and the seeds' values), phi_w the contact wall friction, Coulomb's prediction and
-    the uncertainty of beta_cyclic propagated from phi's."""
+    the uncertainty of beta_cyclic propagated from phi's. For the base material, the seeds of a
+    calibration of its own (`calibration_phi_deg`, read from `calibration_source`) replace the
+    runs' first cycles when given: more seeds of the same measurement, made before the runs."""
     out = {}
     flat = ref[(ref["initial_slope_deg"] == 0) & (ref["lid_kg"] == 0)]
     for is_base, g in flat.groupby("base_material"):
-        phi = g["calib_phi_from_ratio_deg"].dropna()
+        own = bool(is_base) and len(calibration_phi_deg) > 0
+        phi = pd.Series(calibration_phi_deg, dtype=float) if own else g["calib_phi_from_ratio_deg"].dropna()
         phi_w = float(g["wall_friction_deg"].iloc[0])
         mean_phi = float(phi.mean()) if len(phi) else float("nan")
         theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None
         out[bool(is_base)] = {
             "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
             "phi_values": phi.to_numpy(), "runs": g, "theory": theory,
-            "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory)}
+            "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory),
+            "source": calibration_source if own else "the first cycle of these runs"}
     return out
 
 
@@ -158,7 +166,9 @@ def forces_section(doc: "Doc", ctx: Context) -> None:
     doc.p("The first push of a flat pile drives it to passive failure and the first pull to active "
           "failure; the forces are the medians over the last 30% of each half cycle "
           "(`analysis.physics.calibration`). phi is calibrated from their ratio with phi_w set to the "
-          "contact wall friction, so the *ratio* agrees with Coulomb by construction; the absolute "
+          "contact wall friction (" + "; ".join(f"{m['setting']}: from {m['source']}, n = {len(m['phi_values'])}"
+                                                for m in ctx.materials.values()) + "), so "
+          "where it comes from these runs the *ratio* agrees with Coulomb by construction; the absolute "
           "forces and the failure angles are the test. The failure angle is the plane through the "
           "foot of the wall that best separates the grains that moved more than a quarter of the "
           "stroke (`analysis.physics.surface.failure_angles`).")
@@ -490,15 +500,25 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
 def cost_section(doc: "Doc", ctx: Context) -> None:
     doc.h2("Cost")
     runs = ctx.runs
-    wall = pd.to_numeric(runs["wall_s"], errors="coerce")
+    core = _core_s(runs)
     rate = pd.to_numeric(runs["particle_steps_per_s"], errors="coerce").median()
-    doc.number("cost.core_hours", value=float(wall.sum() / 3600), unit="core-h", n=len(runs))
-    doc.p(f"Measured: {len(runs)} runs took {wall.sum() / 3600:.2f} core-hours of LIGGGHTS (median "
-          f"{wall.median():.0f} s per run, {rate:.3g} particle-steps/s per core, while the machine "
-          "ran other work too).")
+    doc.number("cost.core_hours", value=float(core.sum() / 3600), unit="core-h", n=len(runs))
+    doc.p(f"Measured: {len(runs)} runs took {core.sum() / 3600:.2f} core-hours of LIGGGHTS, every "
+          f"attempt of a run counted (the legs an until-steady run was extended by, and an "
+          f"interrupted attempt's work redone from its checkpoint); median {core.median():.0f} "
+          f"core-s per run, {rate:.3g} particle-steps/s per core, while the machine ran other work too.")
     for label, (n, steps) in doc.m.projections.items():
         doc.p(f"{label}: {n} runs, about {steps:.3g} particle-steps (grain count estimated from the "
               f"scene), i.e. about {steps / rate / 3600:.3g} core-hours at that rate.")
+
+
+def _core_s(runs: pd.DataFrame) -> pd.Series:
+    """Core-seconds per run over all its attempts (`core_s`), the last attempt's wall time for
+    runs measured without it."""
+    wall = pd.to_numeric(runs["wall_s"], errors="coerce")
+    if "core_s" not in runs:
+        return wall
+    return pd.to_numeric(runs["core_s"], errors="coerce").fillna(wall)
 
 
 def _phi_w_sensitivity(mat) -> float:
@@ -687,16 +707,16 @@ class Doc:
         self.lines += [f"![{title}]({self.rel}/{name})", "", f"*{title}.* {self.provenance(runs)}", ""]
 
     def provenance(self, runs: pd.DataFrame) -> str:
-        wall = pd.to_numeric(runs["wall_s"], errors="coerce")
+        core = _core_s(runs)
         return (f"Runs: {len(runs)} ({', '.join(dict.fromkeys(runs['setting']))}; folders under "
                 f"`{self.m.run_folders}/`). Model: {'; '.join(sorted(set(runs['model'])))}. Error: "
                 "Student-t 95% over seeds, n stated; model error in speed-vs-error.md. Cost: "
-                f"{wall.sum():.0f} s of LIGGGHTS in all, median {wall.median():.0f} s per run.")
+                f"{core.sum():.0f} core-s of LIGGGHTS in all, median {core.median():.0f} core-s per run.")
 
     def runs_table(self):
         rows = []
         for setting, g in self.m.runs.groupby("setting", sort=False):
-            wall = pd.to_numeric(g["wall_s"], errors="coerce")
+            wall = _core_s(g)
             band_i = pd.to_numeric(g.get("inertial_number_band_median", pd.Series(dtype=float)), errors="coerce")
             psi6 = pd.to_numeric(g.get("psi6_mean", pd.Series(dtype=float)), errors="coerce")
             psi6_max = pd.to_numeric(g.get("psi6_mean_max", pd.Series(dtype=float)), errors="coerce")
@@ -709,7 +729,7 @@ class Doc:
                          f"{band_i.median():.2g}" if band_i.notna().any() else "n/a",
                          f"{psi6.median():.2f} ({psi6_max.max():.2f})" if psi6.notna().any() else "n/a", box])
         self.h2("The runs")
-        self.table(["setting", "runs", "grains", "cycles", "steady from cycle", "median wall s",
+        self.table(["setting", "runs", "grains", "cycles", "steady from cycle", "median core-s (all attempts)",
                     "particle-steps/s", "model", "inertial number in the band (median)",
                     "psi6, last frame: median (largest over the run)", "box / cyclic wedge needs (m)"], rows)
         self.p("psi6 is the mean over grains of the local hexatic order |psi6| (freud; 1 for a "

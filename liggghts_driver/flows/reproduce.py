@@ -8,6 +8,7 @@ the base material; the other comparisons are made at the sweep's largest stroke.
 """
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from analysis.reports.reproduction import Measured, write_report
 from ..derived import derive
 from ..runfolder import hdf5_path
 from ..study import DEFAULT_ROOT, Study, load_study, results_dir, run_study, study_records, update_records
+from ..study.results import RESULTS_DIR, core_s_all_attempts
 from .box import wedge_check
 from .postprocess import after_run
 from .steady import run_as_asked
@@ -121,7 +123,7 @@ def collect(study: Study, root=DEFAULT_ROOT):
             missing.append(run_id)
             continue
         row, cycles, res = from_record(rec["measured"])
-        rows.append({"run_id": run_id, **row})
+        rows.append({"run_id": run_id, **row, "core_s": core_s_all_attempts(rec)})
         per_cycle[run_id], analyses[run_id] = cycles, res
     measured = table.merge(pd.DataFrame(rows), on="run_id", how="inner") if rows else table.iloc[:0]
     projections = {"This study": (len(table), float(table["particle_steps_estimate"].sum()))}
@@ -131,9 +133,27 @@ def collect(study: Study, root=DEFAULT_ROOT):
             other = roles(load_study(path))
             projections[f"The `{scale}` study (`{_display(path)}`)"] = (
                 len(other), float(other["particle_steps_estimate"].sum()))
+    phi, source = calibration_phi(study, root)
     return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
                     _display(study.directory(root)), missing, projections,
-                    results=_display(results_dir(study, root)))
+                    results=_display(results_dir(study, root)), calibration_phi_deg=phi,
+                    calibration_source=source)
+
+
+def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...], str]:
+    """phi (deg) of each seed of the study's own calibration (`calibration` in the study file:
+    `<root>/results/<name>/seeds-*.json`, written by `embankment calibrate --json`), and where
+    they were read from; () and "" for a study without one."""
+    if study.calibration is None:
+        return (), ""
+    folder = Path(root) / RESULTS_DIR / study.calibration
+    files = sorted(folder.glob("seeds-*.json"))
+    if not files:
+        raise FileNotFoundError(f"study {study.name}: calibration = {study.calibration!r} names {folder}, "
+                                "which holds no seeds-*.json (embankment calibrate ... --json)")
+    phi = tuple(float(r["phi_from_ratio_deg"]) for f in files for r in json.loads(f.read_text())["runs"]
+                if r.get("phi_from_ratio_deg") is not None)
+    return phi, _display(folder)
 
 
 def _display(path: Path) -> str:

@@ -21,7 +21,8 @@ RESULTS_DIR = "results"
 KEPT = ("status", "scene", "scene_sha256", "derived", "np", "host", "started", "ended", "wall_s",
         "liggghts_version", "previous_attempts", "packing_source", "resumed_from_cycle",
         "extended_from_cycle", "grains", "frames", "max_overlap_rel", "overlap_cycles", "warnings",
-        "particle_steps", "particle_steps_per_s", "liggghts_loop_s", "steady", "provenance", "metrics")
+        "particle_steps", "particle_steps_per_s", "liggghts_loop_s", "steady", "until_steady", "provenance",
+        "metrics")
 
 
 def results_dir(study: Study, root: str | Path = DEFAULT_ROOT) -> Path:
@@ -52,9 +53,22 @@ def make_record(study: Study, run, manifest: dict) -> dict:
             **kept,
             "hdf5_sha256": (manifest.get("file_sha256") or {}).get(hdf5) if hdf5 else None,
             "cost": {"wall_s": wall, "np": np_, "core_s": wall * np_ if wall is not None else None,
+                     "core_s_all_attempts": core_s_all_attempts(manifest),
                      "particle_steps_per_s": manifest.get("particle_steps_per_s"),
                      "grains": manifest.get("grains"),
                      "cycles": ((manifest.get("scene") or {}).get("bulldozer") or {}).get("cycles")}}
+
+
+def core_s_all_attempts(manifest: dict) -> float | None:
+    """Core-seconds of every attempt a run folder's manifest (or a record of it) saw (legs an until-steady run was extended by,
+    and the part of an interrupted attempt redone from its last checkpoint, included): what the
+    run cost the machine, where `core_s` is its last attempt only. Earlier attempts are taken to
+    have run with the last attempt's np (a manifest's attempts do not record theirs)."""
+    wall, np_ = manifest.get("wall_s"), manifest.get("np") or 1
+    if wall is None:
+        return None
+    earlier = [a.get("wall_s") for a in manifest.get("previous_attempts") or []]
+    return (wall + sum(w for w in earlier if isinstance(w, (int, float)))) * np_
 
 
 def is_current(record: dict | None, manifest: dict) -> bool:
