@@ -24,7 +24,7 @@ from pathlib import Path
 
 from liggghts_driver.runner import read_manifest, run_scene, scene_hash
 from liggghts_driver.scene import apply_overrides, scene_from_dict
-from liggghts_driver.study import ClusterSpec, Run, Study, open_client, run_id, run_study
+from liggghts_driver.study import ClusterSpec, Study, StudyRun, open_client, run_id, run_study
 
 SMALL = {  # about 150 grains
     "name": "small",
@@ -42,7 +42,7 @@ def make_study(name: str, overrides: list[dict], base: dict, workers: int) -> St
     runs = []
     for o in overrides:
         scene = scene_from_dict(apply_overrides(base, o))
-        runs.append(Run(id=run_id(o, scene_hash(scene)), overrides=o, scene=scene))
+        runs.append(StudyRun(id=run_id(o, scene_hash(scene)), overrides=o, scene=scene))
     return Study(name=name, path=Path(name), base=Path("-"), runs=tuple(runs), cluster=ClusterSpec(workers=workers))
 
 

@@ -58,6 +58,11 @@ PLAN: dict[str, tuple[dict, list[int], str]] = {
     "mu0.9-roll0.3-rough-wall42": ({"material.friction_deg": MU09, "material.rolling_friction": 0.3,
                                     "material.wall_friction_deg": MU09, "bulldozer.rough_face": True},
                                    EIGHT, "friction"),
+    # stronger than contact 0.9 with rolling 0.3: toward 2 phi + phi_w > 90 deg, outside the domain
+    "mu0.9-roll0.6": ({"material.friction_deg": MU09, "material.rolling_friction": 0.6}, EIGHT, "friction"),
+    "mu0.9-roll0.6-rough-wall42": ({"material.friction_deg": MU09, "material.rolling_friction": 0.6,
+                                    "material.wall_friction_deg": MU09, "bulldozer.rough_face": True},
+                                   EIGHT, "friction"),
     # phi against the stroke, base material (10 mm is the `base` setting)
     "stroke5": ({"bulldozer.amplitude_m": 0.005}, [1, 2, 3, 4], "stroke"),
     "stroke15": ({"bulldozer.amplitude_m": 0.015}, [1, 2, 3, 4], "stroke"),

@@ -122,6 +122,11 @@ def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
     exponent = re.search(r"Convection speed: a power law through all runs gives x0\^(-?[\d.]+) \(SE ([\d.]+), "
                          r"(\d+) dof\)", text)
     assert exponent and np.isfinite(float(exponent.group(1))) and int(exponent.group(3)) >= 1
+    # the lid against the free runs at the same stroke: each observable's effect with Welch's interval
+    lid = text[text.index("### What does a lid change?"):text.index("## Cost")]
+    speed_row = next(line for line in lid.splitlines() if line.startswith("| convection speed | mm/cycle |"))
+    assert re.search(r"\| x [\d.]+ \([\d.]+ to [\d.]+\) \| [\d.e-]+ \|$", speed_row), speed_row
+    assert "- The lid: a lid of 5 g (2 runs against 2 free)" in text
     # ensemble numbers carry their n, and comparisons with theory a Student-t p-value
     assert "(n = 2)" in section1
     assert re.search(r"combined SD, p = [\d.e-]+ with n = \d", text)
@@ -199,9 +204,15 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 
     study = load_study(study_file("campaign"))
     scenes = [r.scene for r in study.runs]
-    assert len(scenes) == 28 and all(s.bulldozer.until_steady for s in scenes)
+    assert len(scenes) == 32 and all(s.bulldozer.until_steady for s in scenes)
     assert all(s.bulldozer.steady_window_cycles >= 20 for s in scenes)  # 6 stopped rising slopes
-    assert [wedge_warning(s) for s in scenes] == [None] * 28
+    assert [wedge_warning(s) for s in scenes] == [None] * 32
+    # the lid at the paper's ratio, 0.6-2.6% of the pile's weight; phi from the 12-seed calibration
+    lids = [s for s in scenes if s.lid is not None]
+    assert len(lids) == 4 and all(s.bulldozer.amplitude_m == 0.02 for s in lids)
+    from liggghts_driver.derived import derive
+    assert all(0.006 < s.lid.mass_kg / (derive(s).n_grains_estimate * derive(s).grain_mass_kg) < 0.026 for s in lids)
+    assert study.calibration == "campaign-calibration"
     d = scenes[0].grains.diameter_m
     assert min(s.geometry.height_m for s in scenes) >= 20 * d
     assert sorted({s.bulldozer.amplitude_m / d for s in scenes}) == pytest.approx([1, 2, 3, 4])
@@ -213,3 +224,50 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     assert starts >= {(0.0, "wall"), (25.0, "middle")} and len(starts) == 3
     base_phi = {s.material.bulk_friction_deg for s in scenes if s.material.friction_deg == scenes[0].material.friction_deg}
     assert len(base_phi) == 1 and base_phi.pop() == pytest.approx(pooled["phi_from_ratio_deg"], abs=0.06)
+
+
+def test_the_lid_comparison_recovers_a_prescribed_ratio_and_difference():
+    import pandas as pd
+
+    from analysis.reports.reproduction import lid_comparison
+
+    rng = np.random.default_rng(7)
+    n = 40
+    free = pd.DataFrame({"speed": 1e-3 * np.exp(rng.normal(0, 0.2, n)),
+                         "beta_steady_deg": rng.normal(9.0, 0.5, n)})
+    lid = pd.DataFrame({"speed": 0.5e-3 * np.exp(rng.normal(0, 0.2, n)),
+                        "beta_steady_deg": rng.normal(7.0, 0.5, n)})
+    t = lid_comparison(free, lid).set_index("column")
+    assert list(t.index) == ["speed", "beta_steady_deg"]   # observables absent from both are left out
+    speed, beta = t.loc["speed"], t.loc["beta_steady_deg"]
+    assert speed["as_ratio"] and speed["low"] < 0.5 < speed["high"] and speed["effect"] == pytest.approx(0.5, rel=0.15)
+    assert speed["p"] < 1e-6 and speed["unit"] == "mm/cycle" and speed["lid"].mean() == pytest.approx(0.5, rel=0.15)
+    assert not beta["as_ratio"] and beta["low"] < -2.0 < beta["high"] and beta["p"] < 1e-6
+    # one run on a side, or a magnitude that is not positive: no effect, no test
+    one = lid_comparison(free.iloc[:1], lid).set_index("column")
+    assert np.isnan(one.loc["speed", "effect"]) and np.isnan(one.loc["beta_steady_deg", "p"])
+    bad = lid_comparison(free.assign(speed=-free["speed"]), lid).set_index("column")
+    assert np.isnan(bad.loc["speed", "p"]) and np.isfinite(bad.loc["beta_steady_deg", "p"])
+
+
+def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(tmp_path):
+    from liggghts_driver.flows.reproduce import calibration_phi
+    from liggghts_driver.study import StudyError
+
+    text = REDUCED.read_text().replace('base = "reduced-base.toml"', f'base = "{REDUCED.parent / "reduced-base.toml"}"')
+    (tmp_path / "own.toml").write_text(text.replace('name = "reproduce-reduced"',
+                                                    'name = "reproduce-reduced"\ncalibration = "pile-calibration"'))
+    study = load_study(tmp_path / "own.toml")
+    assert study.calibration == "pile-calibration" and load_study(REDUCED).calibration is None
+    assert calibration_phi(load_study(REDUCED), tmp_path) == ((), "")
+    with pytest.raises(FileNotFoundError, match="pile-calibration.*holds no seeds-"):
+        calibration_phi(study, tmp_path)
+    folder = tmp_path / "results" / "pile-calibration"
+    folder.mkdir(parents=True)
+    for name, phis in (("seeds-1-2.json", [14.0, 16.0]), ("seeds-3-3.json", [15.0, None])):
+        (folder / name).write_text(json.dumps({"runs": [{"phi_from_ratio_deg": v} for v in phis]}))
+    phi, source = calibration_phi(study, tmp_path)
+    assert phi == (14.0, 16.0, 15.0) and source.endswith("results/pile-calibration")
+    (tmp_path / "bad.toml").write_text(text.replace('name = "reproduce-reduced"', 'name = "x"\ncalibration = "../up"'))
+    with pytest.raises(StudyError, match=re.escape("calibration = '../up': must name a folder of <root>/results/")):
+        load_study(tmp_path / "bad.toml")

@@ -30,7 +30,7 @@ from analysis.physics.coulomb import predict
 from analysis.physics.statistics import compare_to_theory, t_interval
 
 FIGURES = ("starts.png", "hardening.png", "speed_maps.png", "tracks.png", "push_pull.png",
-           "scaling.png", "regions.png")
+           "scaling.png", "regions.png", "lid_slopes.png")
 SUMMARY_MARK = "<!-- summary -->"
 DRIFT_SHARE = 0.3  # |mean u| / speed above which a stroke's mean flow is a creep, not a steady roll
 
@@ -80,7 +80,7 @@ def write_report(m: Measured, path: Path) -> None:
     doc.lines += ["## Summary", "", SUMMARY_MARK, ""]
     doc.runs_table()
     for section in (forces_section, slope_section, hardening_section, flow_section,
-                    scaling_section, localisation_section, cost_section):
+                    scaling_section, localisation_section, lid_section, cost_section):
         section(doc, ctx)
     doc.write(path)
 
@@ -495,6 +495,87 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
                  f"against {_pm(fa)} (Welch t = {ft.statistic:.2f}, p = {ft.pvalue:.2g}).")
     doc.p(text)
     doc.finding("Localised or bulk flow: " + text)
+
+
+LID_OBSERVABLES = (  # column, name, unit, scale to the unit, compared as a ratio (log) or a difference
+    ("speed", "convection speed", "mm/cycle", 1e3, True),
+    ("roll_flux", "roll flux", "mm^2/cycle", 1e6, True),
+    ("beta_steady_deg", "steady slope", "deg", 1.0, False),
+    ("alpha_push_deg", "failure angle of the push", "deg", 1.0, False),
+    ("alpha_pull_deg", "failure angle of the pull", "deg", 1.0, False),
+    ("P_max_rel_steady", "peak push force, steady", "rho g h0^2/2 L", 1.0, True),
+)
+
+
+def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
+    """Each of LID_OBSERVABLES with and without a lid: both ensembles, and the lid's effect with
+    Welch's t interval, as a ratio lid / free (from the difference of the logs) where the
+    observable is a positive magnitude, as a difference lid - free otherwise; NaN where an
+    ensemble has fewer than 2 runs (or a magnitude is not positive)."""
+    rows = []
+    for col, name, unit, scale, as_ratio in LID_OBSERVABLES:
+        if col not in free or col not in lid:
+            continue
+        a = pd.to_numeric(free[col], errors="coerce").dropna().to_numpy() * scale
+        b = pd.to_numeric(lid[col], errors="coerce").dropna().to_numpy() * scale
+        row = {"observable": name, "column": col, "unit": unit, "free": a, "lid": b, "as_ratio": as_ratio,
+               "effect": np.nan, "low": np.nan, "high": np.nan, "p": np.nan, "t": np.nan}
+        ratio_ok = as_ratio and len(a) and len(b) and (a > 0).all() and (b > 0).all()
+        if len(a) >= 2 and len(b) >= 2 and (ratio_ok or not as_ratio):
+            x, y = (np.log(a), np.log(b)) if as_ratio else (a, b)
+            test = stats.ttest_ind(y, x, equal_var=False)
+            ci = test.confidence_interval(confidence)
+            back = np.exp if as_ratio else (lambda v: v)
+            diff = float(y.mean() - x.mean())
+            row.update(effect=float(back(diff)), low=float(back(ci.low)), high=float(back(ci.high)),
+                       p=float(test.pvalue), t=float(test.statistic))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def lid_section(doc: "Doc", ctx: Context) -> None:
+    doc.h3("What does a lid change?")
+    ref = ctx.ref
+    lids = ref[(ref["lid_kg"] > 0) & ref["base_material"] & (ref["initial_slope_deg"] == 0)]
+    free = ctx.ref_flat
+    if lids.empty or free.empty:
+        return
+    findings = []
+    for kg, g in lids.groupby("lid_kg"):
+        table = lid_comparison(free, g)
+        rows = []
+        for r in table.itertuples():
+            effect = ("n/a" if not np.isfinite(r.effect) else
+                      f"x {r.effect:.2f} ({r.low:.2f} to {r.high:.2f})" if r.as_ratio else
+                      f"{r.effect:+.1f} ({r.low:+.1f} to {r.high:+.1f})")
+            rows.append([r.observable, r.unit, _pm(r.free), _pm(r.lid), effect,
+                         f"{r.p:.2g}" if np.isfinite(r.p) else "n/a"])
+            doc.number(f"lid[{kg * 1e3:g} g].{r.column}", r.lid, r.unit, setting=g["setting"].iloc[0])
+            if np.isfinite(r.effect):
+                doc.number(f"lid[{kg * 1e3:g} g].{r.column}_effect", value=r.effect, low=r.low, high=r.high,
+                           p_value=r.p, n_free=len(r.free), n_lid=len(r.lid),
+                           unit="ratio lid/free" if r.as_ratio else r.unit)
+        doc.table(["observable", "unit", f"free ({free['setting'].iloc[0]})", f"lid of {kg * 1e3:g} g",
+                   "effect of the lid (95%)", "Welch p"], rows)
+        decided = [f"{r.observable} {'x %.2f' % r.effect if r.as_ratio else '%+.1f deg' % r.effect} (p = {r.p:.2g})"
+                   for r in table.itertuples() if np.isfinite(r.p) and r.p < 0.05]
+        open_ = [r.observable for r in table.itertuples() if not (np.isfinite(r.p) and r.p < 0.05)]
+        findings.append(f"a lid of {kg * 1e3:g} g ({len(g)} runs against {len(free)} free): "
+                        + (("changes " + ", ".join(decided)) if decided else "no resolved change")
+                        + (f"; not resolved: {', '.join(open_)}" if open_ else ""))
+    doc.p("With and without the lid at the same stroke and start, Student-t 95% over seeds (n in each "
+          "cell). The effect is the ratio lid / free of the ensemble means of the logs where the "
+          "observable is a magnitude, the difference of the means otherwise; both with Welch's "
+          "interval and p. The paper (section 5) reports that a lid of a few grams makes the failure "
+          "zone and the free surface less steep and slows the flow.")
+    doc.figure(rf.slope_starts_figure({"free": pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"] for rid in free["run_id"]}),
+                                       **{f"lid {kg * 1e3:g} g": pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"]
+                                                                               for rid in g["run_id"]})
+                                          for kg, g in lids.groupby("lid_kg")}},
+                                      None, {}), "lid_slopes.png",
+               "Free-surface slope near the wall per cycle, with and without the lid (mean +/- SD)",
+               pd.concat([free, lids]))
+    doc.finding("The lid: " + "; ".join(findings) + ".")
 
 
 def cost_section(doc: "Doc", ctx: Context) -> None:
