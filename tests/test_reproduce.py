@@ -204,9 +204,16 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 
     study = load_study(study_file("campaign"))
     scenes = [r.scene for r in study.runs]
-    assert len(scenes) == 32 and all(s.bulldozer.until_steady for s in scenes)
+    assert len(scenes) == 36 and all(s.bulldozer.until_steady for s in scenes)
     assert all(s.bulldozer.steady_window_cycles >= 20 for s in scenes)  # 6 stopped rising slopes
-    assert [wedge_warning(s) for s in scenes] == [None] * 32
+    assert [wedge_warning(s) for s in scenes] == [None] * 36
+    # a setting outside the domain of the cyclic solution, from its stated (calibrated) angles
+    from analysis.physics.coulomb import cyclic_solution
+    outside = [s for s in scenes if s.bulldozer.rough_face]
+    assert len(outside) == 4
+    m = outside[0].material
+    assert 2 * m.bulk_friction_deg + m.bulk_wall_friction_deg > 90
+    assert cyclic_solution(m.bulk_friction_deg, m.bulk_wall_friction_deg).reason.startswith("no cyclic solution")
     # the lid at the paper's ratio, 0.6-2.6% of the pile's weight; phi from the 12-seed calibration
     lids = [s for s in scenes if s.lid is not None]
     assert len(lids) == 4 and all(s.bulldozer.amplitude_m == 0.02 for s in lids)

@@ -93,7 +93,7 @@ class Context:
     ref: pd.DataFrame        # at the sweep's largest stroke
     sweep: pd.DataFrame      # flat start, free surface, base material
     ref_flat: pd.DataFrame   # both
-    materials: dict          # base_material (bool) -> calibration and theory
+    materials: dict          # material (the runs' `material` value) -> calibration and theory
     per_cycle: dict
     analyses: dict
 
@@ -106,7 +106,7 @@ class Context:
 
     @property
     def base(self):
-        return self.materials.get(True)
+        return next((m for m in self.materials.values() if m["is_base"]), None)
 
     @property
     def theory(self):
@@ -132,14 +132,15 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg=(), calibration_source: str
     runs' first cycles when given: more seeds of the same measurement, made before the runs."""
     out = {}
     flat = ref[(ref["initial_slope_deg"] == 0) & (ref["lid_kg"] == 0)]
-    for is_base, g in flat.groupby("base_material"):
-        own = bool(is_base) and len(calibration_phi_deg) > 0
+    for material, g in flat.groupby("material", sort=False):
+        is_base = bool(g["base_material"].iloc[0])
+        own = is_base and len(calibration_phi_deg) > 0
         phi = pd.Series(calibration_phi_deg, dtype=float) if own else g["calib_phi_from_ratio_deg"].dropna()
         phi_w = float(g["wall_friction_deg"].iloc[0])
         mean_phi = float(phi.mean()) if len(phi) else float("nan")
         theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None
-        out[bool(is_base)] = {
-            "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
+        out[material] = {
+            "is_base": is_base, "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
             "phi_values": phi.to_numpy(), "runs": g, "theory": theory,
             "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory),
             "source": calibration_source if own else "the first cycle of these runs"}
@@ -154,7 +155,7 @@ def forces_section(doc: "Doc", ctx: Context) -> None:
     if not ctx.materials:
         return
     rows = []
-    for _, mat in sorted(ctx.materials.items(), reverse=True):
+    for mat in sorted(ctx.materials.values(), key=lambda m: not m["is_base"]):
         t, g = mat["theory"], mat["runs"]
         rows.append([mat["setting"], _angle(mat), f"{mat['phi_w']:g}",
                      _pm(g["calib_P_passive_rel"]), _num(t, "P_passive", 2),
@@ -173,8 +174,8 @@ def forces_section(doc: "Doc", ctx: Context) -> None:
           "foot of the wall that best separates the grains that moved more than a quarter of the "
           "stroke (`analysis.physics.surface.failure_angles`).")
     doc.caption(ctx.ref[(ctx.ref["initial_slope_deg"] == 0) & (ctx.ref["lid_kg"] == 0)])
-    for is_base, mat in ctx.materials.items():
-        g, tag = mat["runs"], "base" if is_base else "second_material"
+    for mat in ctx.materials.values():
+        g, tag = mat["runs"], _material_tag(mat)
         doc.number(f"{tag}.phi_calibrated_deg", mat["phi_values"], "deg", setting=mat["setting"])
         for col, name in (("calib_P_passive_rel", "P_passive_rel"), ("calib_P_active_rel", "P_active_rel"),
                           ("alpha_push_first_deg", "alpha_push_first_deg"),
@@ -457,7 +458,7 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
                "window), per setting at the largest stroke", compare)
     rows = []
     for s, g in compare.groupby("setting", sort=False):
-        mat = ctx.materials.get(bool(g["base_material"].iloc[0]))
+        mat = ctx.materials.get(g["material"].iloc[0])
         t = mat["theory"] if mat else None
         cyc = "" if t is None else ("none" if t["cyclic_reason"] else f"{t['beta_cyclic_deg']:.1f} deg")
         rows.append([s, f"{mat['phi']:.1f}" if mat else "", cyc, _pm(g["share_bulk"]),
@@ -466,23 +467,33 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
     doc.table(["setting", "phi (deg), calibrated", "beta_cyclic", "bulk share of the speed",
                "bulk share of the circulation", "bulk speed (mm/cycle)", "surface speed (mm/cycle)",
                "steady beta (deg)"], rows)
-    high = ctx.materials.get(False)
-    if not (high and ctx.base):
+    if ctx.base is None:
         return
+    for high in (m for m in ctx.materials.values() if not m["is_base"]):
+        _bulk_against_base(doc, ctx, compare, high)
+
+
+def _material_tag(mat) -> str:
+    """The .json key of a material: `base`, or `material[<setting>]` for each other one."""
+    return "base" if mat["is_base"] else f"material[{mat['setting']}]"
+
+
+def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) -> None:
     a = compare[compare["setting"] == ctx.base["setting"]]["share_bulk"].dropna()
     b = compare[compare["setting"] == high["setting"]]["share_bulk"].dropna()
     if len(a) < 2 or len(b) < 2:
         return
+    tag = _material_tag(high)
     test = stats.ttest_ind(b, a, equal_var=False)
     doc.number("share_bulk.base", a, "")
-    doc.number("share_bulk.second_material", b, "", welch_t=float(test.statistic), p_value=float(test.pvalue))
+    doc.number(f"share_bulk.{tag}", b, "", welch_t=float(test.statistic), p_value=float(test.pvalue))
     t = high["theory"]
     edge = 2 * high["phi"] + high["phi_w"]
     domain = (f"2 phi + phi_w = {edge:.0f} deg, " + ("outside the domain of the cyclic solution"
                                                     if t and t["cyclic_reason"] else
                                                     f"{90 - edge:.0f} deg inside the domain of the cyclic solution"))
     text = (f"Bulk share at phi = {_angle(high)} deg, phi_w = "
-            f"{high['phi_w']:g} deg ({domain}): {_pm(b)}, against {_pm(a)} at phi = "
+            f"{high['phi_w']:g} deg ({high['setting']}; {domain}): {_pm(b)}, against {_pm(a)} at phi = "
             f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
             f"{len(b)} and {len(a)} runs).")
     fa = compare[compare["setting"] == ctx.base["setting"]].get("bulk_flux_share", pd.Series(dtype=float)).dropna()
@@ -490,7 +501,7 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
     if len(fa) >= 2 and len(fb) >= 2:
         ft = stats.ttest_ind(fb, fa, equal_var=False)
         doc.number("bulk_flux_share.base", fa, "")
-        doc.number("bulk_flux_share.second_material", fb, "", welch_t=float(ft.statistic), p_value=float(ft.pvalue))
+        doc.number(f"bulk_flux_share.{tag}", fb, "", welch_t=float(ft.statistic), p_value=float(ft.pvalue))
         text += (f" Counted as flux (the share of the circulation leaving the boundary layers): {_pm(fb)} "
                  f"against {_pm(fa)} (Welch t = {ft.statistic:.2f}, p = {ft.pvalue:.2g}).")
     doc.p(text)

@@ -53,7 +53,7 @@ def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, sc
 
 def _material(scene) -> tuple:
     m = scene.material
-    return (m.friction_deg, m.wall_friction_deg, m.rolling_friction)
+    return (m.friction_deg, m.wall_friction_deg, m.rolling_friction, scene.bulldozer.rough_face)
 
 
 def roles(study: Study) -> pd.DataFrame:
@@ -67,7 +67,7 @@ def roles(study: Study) -> pd.DataFrame:
                      "material": _material(s), "seed": s.model.seed,
                      "friction_deg": s.material.friction_deg,
                      "wall_friction_deg": s.material.wall_friction_deg,
-                     "rolling_friction": s.material.rolling_friction,
+                     "rolling_friction": s.material.rolling_friction, "rough_face": s.bulldozer.rough_face,
                      "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
                      "length_m": s.geometry.length_m, "wedge_needs_m": _wedge_needs(s), **_model(s)})
     table = pd.DataFrame(rows)
@@ -89,7 +89,7 @@ def _label(r) -> str:
         parts.append(f"lid {r.lid_kg * 1e3:g} g")
     if not r.base_material:
         parts.append(f"contact friction {r.friction_deg:g} deg, rolling {r.rolling_friction:g}, "
-                     f"wall friction {r.wall_friction_deg:g} deg")
+                     f"wall friction {r.wall_friction_deg:g} deg" + (", rough face" if r.rough_face else ""))
     return ", ".join(parts)
 
 
