@@ -125,7 +125,7 @@ def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
     # the lid against the free runs at the same stroke: each observable's effect with Welch's interval
     lid = text[text.index("### What does a lid change?"):text.index("## Cost")]
     speed_row = next(line for line in lid.splitlines() if line.startswith("| convection speed | mm/cycle |"))
-    assert re.search(r"\| x [\d.]+ \([\d.]+ to [\d.]+\) \| [\d.e-]+ \|$", speed_row), speed_row
+    assert re.search(r"\| x [\d.]+ \([\d.]+ to [\d.]+\) \| [\d.e-]+ \| [\d.e-]+ \|$", speed_row), speed_row
     assert "- The lid: a lid of 5 g (2 runs against 2 free)" in text
     # ensemble numbers carry their n, and comparisons with theory a Student-t p-value
     assert "(n = 2)" in section1
@@ -250,6 +250,7 @@ def test_the_lid_comparison_recovers_a_prescribed_ratio_and_difference():
     assert speed["as_ratio"] and speed["low"] < 0.5 < speed["high"] and speed["effect"] == pytest.approx(0.5, rel=0.15)
     assert speed["p"] < 1e-6 and speed["unit"] == "mm/cycle" and speed["lid"].mean() == pytest.approx(0.5, rel=0.15)
     assert not beta["as_ratio"] and beta["low"] < -2.0 < beta["high"] and beta["p"] < 1e-6
+    assert speed["p"] <= speed["p_holm"] <= 2 * speed["p"] and beta["p"] <= beta["p_holm"] <= 2 * beta["p"]
     # one run on a side, or a magnitude that is not positive: no effect, no test
     one = lid_comparison(free.iloc[:1], lid).set_index("column")
     assert np.isnan(one.loc["speed", "effect"]) and np.isnan(one.loc["beta_steady_deg", "p"])

@@ -522,7 +522,8 @@ def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.
     """Each of LID_OBSERVABLES with and without a lid: both ensembles, and the lid's effect with
     Welch's t interval, as a ratio lid / free (from the difference of the logs) where the
     observable is a positive magnitude, as a difference lid - free otherwise; NaN where an
-    ensemble has fewer than 2 runs (or a magnitude is not positive)."""
+    ensemble has fewer than 2 runs (or a magnitude is not positive). `p_holm`: the p-values
+    adjusted (Holm) for testing every observable of the table at once."""
     rows = []
     for col, name, unit, scale, as_ratio in LID_OBSERVABLES:
         if col not in free or col not in lid:
@@ -541,7 +542,14 @@ def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.
             row.update(effect=float(back(diff)), low=float(back(ci.low)), high=float(back(ci.high)),
                        p=float(test.pvalue), t=float(test.statistic))
         rows.append(row)
-    return pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    table["p_holm"] = np.nan
+    tested = table["p"].notna() if len(table) else pd.Series(dtype=bool)
+    if tested.any():
+        from statsmodels.stats.multitest import multipletests
+
+        table.loc[tested, "p_holm"] = multipletests(table.loc[tested, "p"], method="holm")[1]
+    return table
 
 
 def lid_section(doc: "Doc", ctx: Context) -> None:
@@ -560,24 +568,32 @@ def lid_section(doc: "Doc", ctx: Context) -> None:
                       f"x {r.effect:.2f} ({r.low:.2f} to {r.high:.2f})" if r.as_ratio else
                       f"{r.effect:+.1f} ({r.low:+.1f} to {r.high:+.1f})")
             rows.append([r.observable, r.unit, _pm(r.free), _pm(r.lid), effect,
-                         f"{r.p:.2g}" if np.isfinite(r.p) else "n/a"])
+                         f"{r.p:.2g}" if np.isfinite(r.p) else "n/a",
+                         f"{r.p_holm:.2g}" if np.isfinite(r.p_holm) else "n/a"])
             doc.number(f"lid[{kg * 1e3:g} g].{r.column}", r.lid, r.unit, setting=g["setting"].iloc[0])
             if np.isfinite(r.effect):
                 doc.number(f"lid[{kg * 1e3:g} g].{r.column}_effect", value=r.effect, low=r.low, high=r.high,
-                           p_value=r.p, n_free=len(r.free), n_lid=len(r.lid),
+                           p_value=r.p, p_holm=r.p_holm, n_free=len(r.free), n_lid=len(r.lid),
                            unit="ratio lid/free" if r.as_ratio else r.unit)
         doc.table(["observable", "unit", f"free ({free['setting'].iloc[0]})", f"lid of {kg * 1e3:g} g",
-                   "effect of the lid (95%)", "Welch p"], rows)
-        decided = [f"{r.observable} {'x %.2f' % r.effect if r.as_ratio else '%+.1f deg' % r.effect} (p = {r.p:.2g})"
-                   for r in table.itertuples() if np.isfinite(r.p) and r.p < 0.05]
-        open_ = [r.observable for r in table.itertuples() if not (np.isfinite(r.p) and r.p < 0.05)]
+                   "effect of the lid (95%)", "Welch p", "Holm p (over the table)"], rows)
+
+        def effect(r):
+            return f"{r.observable} {'x %.2f' % r.effect if r.as_ratio else '%+.1f deg' % r.effect}"
+
+        decided = [f"{effect(r)} (Holm p = {r.p_holm:.2g})" for r in table.itertuples() if r.p_holm < 0.05]
+        alone = [f"{effect(r)} (p = {r.p:.2g}, Holm p = {r.p_holm:.2g})" for r in table.itertuples()
+                 if r.p < 0.05 <= r.p_holm]
+        open_ = [r.observable for r in table.itertuples() if not r.p < 0.05]
         findings.append(f"a lid of {kg * 1e3:g} g ({len(g)} runs against {len(free)} free): "
-                        + (("changes " + ", ".join(decided)) if decided else "no resolved change")
+                        + (("changes " + ", ".join(decided)) if decided else "no change resolved over the table")
+                        + (f"; p < 0.05 on its own but not over the {int(table['p'].notna().sum())} tests: "
+                           + ", ".join(alone) if alone else "")
                         + (f"; not resolved: {', '.join(open_)}" if open_ else ""))
     doc.p("With and without the lid at the same stroke and start, Student-t 95% over seeds (n in each "
           "cell). The effect is the ratio lid / free of the ensemble means of the logs where the "
           "observable is a magnitude, the difference of the means otherwise; both with Welch's "
-          "interval and p. The paper (section 5) reports that a lid of a few grams makes the failure "
+          "interval and p, and p adjusted (Holm) for the table's tests together. The paper (section 5) reports that a lid of a few grams makes the failure "
           "zone and the free surface less steep and slows the flow.")
     doc.figure(rf.slope_starts_figure({"free": pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"] for rid in free["run_id"]}),
                                        **{f"lid {kg * 1e3:g} g": pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"]
