@@ -585,9 +585,14 @@ def lid_section(doc: "Doc", ctx: Context) -> None:
         alone = [f"{effect(r)} (p = {r.p:.2g}, Holm p = {r.p_holm:.2g})" for r in table.itertuples()
                  if r.p < 0.05 <= r.p_holm]
         open_ = [r.observable for r in table.itertuples() if not r.p < 0.05]
+        n_tests = int(table["p"].notna().sum())
+        if n_tests == 0:
+            findings.append(f"a lid of {kg * 1e3:g} g ({len(g)} runs against {len(free)} free): not tested "
+                            "(a test needs 2 runs on each side)")
+            continue
         findings.append(f"a lid of {kg * 1e3:g} g ({len(g)} runs against {len(free)} free): "
                         + (("changes " + ", ".join(decided)) if decided else "no change resolved over the table")
-                        + (f"; p < 0.05 on its own but not over the {int(table['p'].notna().sum())} tests: "
+                        + (f"; p < 0.05 on its own but not over the {n_tests} tests: "
                            + ", ".join(alone) if alone else "")
                         + (f"; not resolved: {', '.join(open_)}" if open_ else ""))
     doc.p("With and without the lid at the same stroke and start, Student-t 95% over seeds (n in each "
