@@ -40,6 +40,9 @@ def lose_the_worker_once(scene, directory, *, progress=None, after=None, packing
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
+    old = read_manifest(directory)
+    if old and old.get("status") == "done":  # as run_scene: a done folder is returned as it is
+        return old
     if scene.model.seed != 7 and not (directory / "attempted").exists():
         (directory / "attempted").touch()
         if scene.model.seed == 3:
