@@ -20,50 +20,39 @@ import pandas as pd
 from analysis.io.atomic import write_text_atomic
 from analysis.physics.statistics import t_interval
 from analysis.reports.records import from_record
+from analysis.reports.reproduction import OBSERVABLES
+from liggghts_driver.flows.reproduce import roles
 from liggghts_driver.study import load_study, study_records
 from liggghts_driver.study.results import core_s_all_attempts
 
 STUDIES = Path("liggghts_driver/flows/studies")
 DOC = Path("docs/campaign-scale-check.md")
 STROKE_M = 0.02
-# column, name, unit, scale to the unit
-OBSERVABLES = (
-    ("n_cycles", "cycles run (until steady)", "", 1.0),
-    ("beta_steady_deg", "steady slope", "deg", 1.0),
-    ("alpha_push_deg", "failure angle of the push", "deg", 1.0),
-    ("alpha_pull_deg", "failure angle of the pull", "deg", 1.0),
-    ("P_max_rel_steady", "peak push force, steady", "rho g h0^2/2 L", 1.0),
-    ("speed", "convection speed", "mm/cycle", 1e3),
-    ("roll_flux", "roll flux", "mm^2/cycle", 1e6),
-    ("flux_wall", "flux down the wall", "mm^2/cycle", 1e6),
-    ("flux_surface", "flux down the free surface", "mm^2/cycle", 1e6),
-    ("flux_band", "flux up the band", "mm^2/cycle", 1e6),
-    ("bulk_flux_share", "bulk share of the circulation", "", 1.0),
-    ("D_xx", "D_xx", "mm^2/cycle", 1e6),
-    ("peclet_flowing", "Peclet number in the flow", "", 1.0),
-)
+# the observables compared (names, units and scales: analysis.reports.reproduction.OBSERVABLES)
+COMPARED = ("n_cycles", "beta_steady_deg", "alpha_push_deg", "alpha_pull_deg", "P_max_rel_steady", "speed",
+            "roll_flux", "flux_wall", "flux_surface", "flux_band", "bulk_flux_share", "D_xx", "peclet_flowing")
 
 
 def rows_of(study_name: str) -> pd.DataFrame:
-    """One row per recorded run of the study at the stroke, flat and free, with its cost."""
+    """One row per recorded run of the study's stroke sweep (flat, free, base material: `roles`)
+    at the stroke, with its cost."""
     study = load_study(STUDIES / f"{study_name}.toml")
-    by_id = {r.id: r for r in study.runs}
+    table = roles(study)
+    chosen = set(table.loc[table["sweep"] & (table["amplitude_m"] == STROKE_M), "run_id"])
     records, _ = study_records(study)
     rows = []
     for run_id, rec in records.items():
-        s = by_id[run_id].scene
-        if "measured" not in rec or s.bulldozer.amplitude_m != STROKE_M or s.geometry.initial_slope_deg \
-                or s.lid is not None or s.material.rolling_friction:
+        if run_id not in chosen or "measured" not in rec:
             continue
         row, _, _ = from_record(rec["measured"])
-        rows.append({"run_id": run_id, "seed": s.model.seed, "size_m": f"{s.geometry.length_m:g} x {s.geometry.height_m:g}",
-                     "grains": rec.get("grains"), "core_s": core_s_all_attempts(rec), **row})
+        rows.append({"run_id": run_id, "grains": rec.get("grains"), "core_s": core_s_all_attempts(rec), **row})
     return pd.DataFrame(rows)
 
 
 def compare(small: pd.DataFrame, large: pd.DataFrame) -> list[dict]:
     out = []
-    for col, name, unit, scale in OBSERVABLES:
+    for col in COMPARED:
+        name, unit, scale = OBSERVABLES[col]
         a = pd.to_numeric(small.get(col, pd.Series(dtype=float)), errors="coerce").dropna().to_numpy() * scale
         b = pd.to_numeric(large.get(col, pd.Series(dtype=float)), errors="coerce").dropna().to_numpy() * scale
         entry = {"observable": name, "column": col, "unit": unit, "small_values": a.tolist(), "large_values": b.tolist(),

@@ -202,7 +202,7 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
     series, steady_from, rows = {}, {}, []
     for slope, g in starts.groupby("initial_slope_deg"):
         label = "flat start" if slope == 0 else f"start at {slope:g} deg"
-        series[label] = pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"] for rid in g["run_id"]})
+        series[label] = _slopes(ctx, g)
         steady_from[label] = int(g["steady_from_cycle"].min())
         rows.append([label, len(g), _pm(g["beta_initial_deg"]), _pm(g["beta_steady_deg"]),
                      _pm(g["alpha_push_deg"]), _pm(g["alpha_pull_deg"])])
@@ -508,14 +508,25 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
     doc.finding("Localised or bulk flow: " + text)
 
 
-LID_OBSERVABLES = (  # column, name, unit, scale to the unit, compared as a ratio (log) or a difference
-    ("speed", "convection speed", "mm/cycle", 1e3, True),
-    ("roll_flux", "roll flux", "mm^2/cycle", 1e6, True),
-    ("beta_steady_deg", "steady slope", "deg", 1.0, False),
-    ("alpha_push_deg", "failure angle of the push", "deg", 1.0, False),
-    ("alpha_pull_deg", "failure angle of the pull", "deg", 1.0, False),
-    ("P_max_rel_steady", "peak push force, steady", "rho g h0^2/2 L", 1.0, True),
-)
+# per-run columns of the report: name, unit, and the factor from SI to that unit
+OBSERVABLES = {
+    "n_cycles": ("cycles run", "", 1.0),
+    "beta_steady_deg": ("steady slope", "deg", 1.0),
+    "alpha_push_deg": ("failure angle of the push", "deg", 1.0),
+    "alpha_pull_deg": ("failure angle of the pull", "deg", 1.0),
+    "P_max_rel_steady": ("peak push force, steady", "rho g h0^2/2 L", 1.0),
+    "speed": ("convection speed", "mm/cycle", 1e3),
+    "roll_flux": ("roll flux", "mm^2/cycle", 1e6),
+    "flux_wall": ("flux down the wall", "mm^2/cycle", 1e6),
+    "flux_surface": ("flux down the free surface", "mm^2/cycle", 1e6),
+    "flux_band": ("flux up the band", "mm^2/cycle", 1e6),
+    "bulk_flux_share": ("bulk share of the circulation", "", 1.0),
+    "D_xx": ("D_xx", "mm^2/cycle", 1e6),
+    "peclet_flowing": ("Peclet number in the flow", "", 1.0),
+}
+# the lid's observables, each compared as a ratio (of a magnitude, through its log) or a difference
+LID_OBSERVABLES = (("speed", True), ("roll_flux", True), ("beta_steady_deg", False),
+                   ("alpha_push_deg", False), ("alpha_pull_deg", False), ("P_max_rel_steady", True))
 
 
 def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.95) -> pd.DataFrame:
@@ -525,9 +536,10 @@ def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.
     ensemble has fewer than 2 runs (or a magnitude is not positive). `p_holm`: the p-values
     adjusted (Holm) for testing every observable of the table at once."""
     rows = []
-    for col, name, unit, scale, as_ratio in LID_OBSERVABLES:
+    for col, as_ratio in LID_OBSERVABLES:
         if col not in free or col not in lid:
             continue
+        name, unit, scale = OBSERVABLES[col]
         a = pd.to_numeric(free[col], errors="coerce").dropna().to_numpy() * scale
         b = pd.to_numeric(lid[col], errors="coerce").dropna().to_numpy() * scale
         row = {"observable": name, "column": col, "unit": unit, "free": a, "lid": b, "as_ratio": as_ratio,
@@ -600,10 +612,8 @@ def lid_section(doc: "Doc", ctx: Context) -> None:
           "observable is a magnitude, the difference of the means otherwise; both with Welch's "
           "interval and p, and p adjusted (Holm) for the table's tests together. The paper (section 5) reports that a lid of a few grams makes the failure "
           "zone and the free surface less steep and slows the flow.")
-    doc.figure(rf.slope_starts_figure({"free": pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"] for rid in free["run_id"]}),
-                                       **{f"lid {kg * 1e3:g} g": pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"]
-                                                                               for rid in g["run_id"]})
-                                          for kg, g in lids.groupby("lid_kg")}},
+    doc.figure(rf.slope_starts_figure({"free": _slopes(ctx, free),
+                                       **{f"lid {kg * 1e3:g} g": _slopes(ctx, g) for kg, g in lids.groupby("lid_kg")}},
                                       None, {}), "lid_slopes.png",
                "Free-surface slope near the wall per cycle, with and without the lid (mean +/- SD)",
                pd.concat([free, lids]))
@@ -623,6 +633,11 @@ def cost_section(doc: "Doc", ctx: Context) -> None:
     for label, (n, steps) in doc.m.projections.items():
         doc.p(f"{label}: {n} runs, about {steps:.3g} particle-steps (grain count estimated from the "
               f"scene), i.e. about {steps / rate / 3600:.3g} core-hours at that rate.")
+
+
+def _slopes(ctx: Context, runs: pd.DataFrame) -> pd.DataFrame:
+    """The slope per cycle (index cycle) of each run (a column per run id)."""
+    return pd.DataFrame({rid: ctx.per_cycle[rid]["beta_deg"] for rid in runs["run_id"]})
 
 
 def _core_s(runs: pd.DataFrame) -> pd.Series:
