@@ -31,7 +31,7 @@ demo: setup
 	@echo "demo: runs/demo (manifest.json, demo.h5, figures/)"
 
 test: setup
-	$(VENV)/bin/pytest -q -ra
+	$(VENV)/bin/pytest -q -ra --durations=15
 
 clean-runs:
 	find runs -mindepth 1 -maxdepth 1 -type d -exec rm -rf {} +

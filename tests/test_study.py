@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from liggghts_driver.runfolder import CHECKPOINT_GLOB, PID_FILE
 from liggghts_driver.runner import read_manifest, scene_hash
 from liggghts_driver.scene import Numerics
 from liggghts_driver.study import ClusterSpec, StudyError, load_study, run_study, summary_table, write_summary
@@ -526,11 +527,36 @@ def test_a_study_runs_through_slurm_batch_jobs(study_dir, slurm, monkeypatch):
               "the worker jobs were not cancelled with the cluster")
 
 
-# About 160 s of LIGGGHTS on one quiet core (80 s per 20 cycles), a checkpoint every cycle: it must
-# outlast a 1-minute job, which SLURM kills 66-88 s after its start (20 cycles finished inside one)
+# A checkpoint every cycle. Once the run holds its first checkpoint its LIGGGHTS is held (SIGSTOP) and
+# its job's time limit cut to SLURM's least, one minute (a job's owner may shorten it): SLURM then
+# kills that job for its time limit mid-run however fast or slow the machine, and the study must go
+# on from the checkpoint in a second job. Two jobs on any machine, where a fixed walltime needed
+# one job on a fast machine and eight on a slow one.
 WALLTIME_PILE = {"geometry.length_m": 0.16, "geometry.height_m": 0.05, "grains.diameter_m": 0.004,
-                 "material.youngs_modulus_pa": 2e7, "bulldozer.period_s": 1.0, "bulldozer.cycles": 40,
+                 "material.youngs_modulus_pa": 2e7, "bulldozer.period_s": 1.0, "bulldozer.cycles": 3,
                  "numerics.checkpoint_every_cycles": 1}
+
+
+def _hold_and_cut_at_first_checkpoint(run: Path, stop: threading.Event) -> list[str]:
+    """Watch `run`; once it holds a checkpoint, stop its LIGGGHTS and set the running job's time limit
+    to one minute. Returns (fills) the ids of the jobs it cut."""
+    cut: list[str] = []
+
+    def watch():
+        while not stop.wait(0.5):
+            if not list(run.glob(CHECKPOINT_GLOB)) or not (run / PID_FILE).exists():
+                continue
+            with contextlib.suppress(ProcessLookupError, ValueError):
+                os.kill(int((run / PID_FILE).read_text()), signal.SIGSTOP)  # SLURM's kill sends SIGCONT
+            running = subprocess.run(["squeue", "-h", "-t", "R", "-o", "%i"], capture_output=True, text=True)
+            for job in running.stdout.split():
+                subprocess.run(["scontrol", "update", f"JobId={job}", "TimeLimit=1"], check=True)
+                cut.append(job)
+            if cut:
+                return
+
+    threading.Thread(target=watch, daemon=True).start()
+    return cut
 
 
 @pytest.mark.liggghts
@@ -541,17 +567,22 @@ def test_a_run_longer_than_its_slurm_jobs_walltime_goes_on_from_its_checkpoint_i
     from liggghts_driver.scene import apply_overrides
 
     write_scene(study_dir / "pile.toml", apply_overrides(tiny_dict, WALLTIME_PILE))
-    # retries = 0: every walltime kill is a lost worker the study itself must get past
+    # retries = 0: the walltime kill is a lost worker the study itself must get past
     study = load_study(write_study(study_dir / "s.toml", base="pile.toml",
-                                   cluster={"kind": "slurm", "workers": 1, "memory": "1GB", "walltime": "00:01:00",
+                                   cluster={"kind": "slurm", "workers": 1, "memory": "1GB", "walltime": "00:10:00",
                                             "interface": "lo", "retries": 0}))
-    result = run_study(study, study_dir / "runs", after=None, progress=False)
+    stop = threading.Event()
+    cut = _hold_and_cut_at_first_checkpoint(study_dir / "runs" / "s" / study.runs[0].id, stop)
+    try:
+        result = run_study(study, study_dir / "runs", after=None, progress=False)
+    finally:
+        stop.set()
     run = study_dir / "runs" / "s" / study.runs[0].id
     m = read_manifest(run)
     assert list(result.table["status"]) == ["done"], result.table["reason"][0]
     jobs = sorted((study_dir / "runs" / "s" / "jobs").glob("*.err"))
     killed = [p for p in jobs if "DUE TO TIME LIMIT" in p.read_text(errors="replace")]
-    assert killed and len(jobs) > len(killed), [p.name for p in jobs]
+    assert cut and killed and len(jobs) > len(killed), (cut, [p.name for p in jobs])
     attempts = m["previous_attempts"]
     assert attempts and all(a["status"] == "interrupted" and "walltime" in a["reason"] for a in attempts)
     assert m["resumed_from_cycle"] > 0
