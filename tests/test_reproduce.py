@@ -211,6 +211,8 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     from analysis.physics.coulomb import cyclic_solution
     outside = [s for s in scenes if s.bulldozer.rough_face]
     assert len(outside) == 4
+    # no steady slope to wait for: one check, at the end of 21 cycles
+    assert {(s.bulldozer.cycles, s.bulldozer.steady_window_cycles) for s in outside} == {(21, 20)}
     m = outside[0].material
     assert 2 * m.bulk_friction_deg + m.bulk_wall_friction_deg > 90
     assert cyclic_solution(m.bulk_friction_deg, m.bulk_wall_friction_deg).reason.startswith("no cyclic solution")
@@ -231,6 +233,24 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     assert starts >= {(0.0, "wall"), (25.0, "middle")} and len(starts) == 3
     base_phi = {s.material.bulk_friction_deg for s in scenes if s.material.friction_deg == scenes[0].material.friction_deg}
     assert len(base_phi) == 1 and base_phi.pop() == pytest.approx(pooled["phi_from_ratio_deg"], abs=0.06)
+
+
+def test_the_slope_drift_is_the_trend_of_the_window_only():
+    import pandas as pd
+
+    from analysis.reports.reproduction import slope_drift
+
+    rng = np.random.default_rng(3)
+    cycles = np.arange(21)
+    rising = np.where(cycles < 10, 2.0 * cycles, 20 + 0.5 * (cycles - 10)) + rng.normal(0, 0.2, 21)
+    steady = np.minimum(cycles, 8) + rng.normal(0, 0.2, 21)  # rises, then flat over its window
+    per_cycle = {"a": pd.DataFrame({"beta_deg": rising}, index=cycles),
+                 "b": pd.DataFrame({"beta_deg": steady}, index=cycles),
+                 "c": pd.DataFrame({"beta_deg": [1.0, np.nan, 2.0]}, index=[0, 1, 2])}
+    runs = pd.DataFrame({"run_id": ["a", "b", "c"], "steady_from_cycle": [10, 10, 1]}, index=[5, 6, 7])
+    d = slope_drift(per_cycle, runs)
+    assert list(d.index) == [5, 6, 7]
+    assert d[5] == pytest.approx(0.5, abs=0.05) and abs(d[6]) < 0.05 and np.isnan(d[7])
 
 
 def test_the_lid_comparison_recovers_a_prescribed_ratio_and_difference():

@@ -456,6 +456,7 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
     doc.figure(rf.regions_figure(shares), "regions.png",
                "Share of the mean flow in the wall layer, the surface layer and the bulk (steady "
                "window), per setting at the largest stroke", compare)
+    compare = compare.assign(beta_drift=slope_drift(ctx.per_cycle, compare))
     rows = []
     for s, g in compare.groupby("setting", sort=False):
         mat = ctx.materials.get(g["material"].iloc[0])
@@ -463,10 +464,14 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
         cyc = "" if t is None else ("none" if t["cyclic_reason"] else f"{t['beta_cyclic_deg']:.1f} deg")
         rows.append([s, f"{mat['phi']:.1f}" if mat else "", cyc, _pm(g["share_bulk"]),
                      _pm(g.get("bulk_flux_share", pd.Series(dtype=float))),
-                     _pm(g["speed_bulk"] * 1e3), _pm(g["speed_surface"] * 1e3), _pm(g["beta_steady_deg"])])
+                     _pm(g["speed_bulk"] * 1e3), _pm(g["speed_surface"] * 1e3), _pm(g["beta_steady_deg"]),
+                     _pm(g["beta_drift"])])
     doc.table(["setting", "phi (deg), calibrated", "beta_cyclic", "bulk share of the speed",
                "bulk share of the circulation", "bulk speed (mm/cycle)", "surface speed (mm/cycle)",
-               "steady beta (deg)"], rows)
+               "beta over the window (deg)", "beta's drift over the window (deg/cycle)"], rows)
+    doc.p("beta's drift is the least-squares slope of each run's slope per cycle over its window "
+          "(the cycles the flow is measured on): about 0 where the slope is steady, above 0 where the "
+          "pile still steepens, as it must where the theory has no cyclic solution.")
     if ctx.base is None:
         return
     for high in (m for m in ctx.materials.values() if not m["is_base"]):
@@ -504,8 +509,27 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
         doc.number(f"bulk_flux_share.{tag}", fb, "", welch_t=float(ft.statistic), p_value=float(ft.pvalue))
         text += (f" Counted as flux (the share of the circulation leaving the boundary layers): {_pm(fb)} "
                  f"against {_pm(fa)} (Welch t = {ft.statistic:.2f}, p = {ft.pvalue:.2g}).")
+    da = compare[compare["setting"] == ctx.base["setting"]]["beta_drift"].dropna()
+    db = compare[compare["setting"] == high["setting"]]["beta_drift"].dropna()
+    if len(db) >= 2:
+        zero = stats.ttest_1samp(db, 0.0)
+        doc.number(f"beta_drift.{tag}", db, "deg/cycle", t=float(zero.statistic), p_value=float(zero.pvalue))
+        doc.number("beta_drift.base", da, "deg/cycle")
+        text += (f" Its slope drifts by {_pm(db)} deg/cycle over the window (t against 0: p = {zero.pvalue:.2g}), "
+                 f"against {_pm(da)} at the base: " + ("still steepening" if zero.pvalue < 0.05 and db.mean() > 0
+                                                       else "no drift resolved") + ".")
     doc.p(text)
     doc.finding("Localised or bulk flow: " + text)
+
+
+def slope_drift(per_cycle: dict, runs: pd.DataFrame) -> pd.Series:
+    """Each run's drift of its slope over its window (deg/cycle, index as `runs`): the least-squares
+    slope of beta per cycle from the run's `steady_from_cycle` on; NaN under 3 cycles."""
+    def drift(r):
+        b = per_cycle[r["run_id"]]["beta_deg"]
+        w = b[b.index >= r["steady_from_cycle"]].dropna()
+        return float(stats.linregress(w.index.to_numpy(float), w.to_numpy(float)).slope) if len(w) >= 3 else np.nan
+    return runs.apply(drift, axis=1) if len(runs) else pd.Series(dtype=float)
 
 
 # per-run columns of the report: name, unit, and the factor from SI to that unit
