@@ -402,6 +402,9 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
         "extended_from_cycle": plan.cycle if plan.mode == "extend" else None,
         "start_note": plan.note, "checkpoints": checkpoints.record(directory, d),
     }
+    steady = (old or {}).get("until_steady")
+    if plan.goes_on and steady and not steady.get("stopped"):
+        manifest["until_steady"] = steady  # the checks of the legs before this one, kept should it be interrupted
     write_json_atomic(directory / MANIFEST, manifest)
     t0 = time.perf_counter()
     total = (d.cycle_steps - plan.step if plan.goes_on else

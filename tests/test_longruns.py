@@ -171,11 +171,15 @@ def test_a_finished_run_is_extended_to_more_cycles_and_post_processed_again(fini
     scene, first = finished
     run = tmp_path / "run"
     shutil.copytree(first, run)
+    # an until-steady run's checks so far go on with it (and survive an interruption of the next leg)
+    checks = {"max_cycles": 10, "checks": [{"cycles": 2, "steady": False}], "stopped": None}
+    write_manifest(run, {**read_manifest(run), "until_steady": checks})
     before = list(iter_frames(run / "strobe.dump"))
     longer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=4))
     d = derive(longer)
     m = run_scene(longer, run, progress=False, after=after_run)
     assert m["status"] == "done" and m["extended_from_cycle"] == 2 and m["scene"]["bulldozer"]["cycles"] == 4
+    assert m["until_steady"] == checks
     assert m["previous_attempts"][-1]["status"] == "done"
     frames = list(iter_frames(run / "strobe.dump"))
     assert [f.step for f in frames] == list(range(0, d.cycle_steps + 1, d.steps_per_half_cycle))
@@ -216,10 +220,12 @@ def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp
     shutil.copytree(first, run)
     m = read_manifest(run)
     m["status"] = "failed"
+    m["until_steady"] = {"max_cycles": 10, "checks": [{"cycles": 2, "steady": False}], "stopped": None}
     write_manifest(run, m)
     longer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=3))
     fresh = run_scene(longer, run, progress=False, from_scratch=True)
     assert fresh["resumed_from_cycle"] is None and "stage=settle2" in (run / "screen.txt").read_text()
+    assert "until_steady" not in fresh  # started again: its earlier checks are of another run
 
 
 # ---------------------------------------------------------------- the stiffness from the overlap budget
