@@ -348,6 +348,28 @@ def test_a_task_moved_off_a_retiring_worker_waits_for_the_earlier_attempt_to_fre
     assert out["status"] == "done" and time.monotonic() - t0 > 1
 
 
+def test_a_ctrl_c_that_a_finaliser_swallowed_is_raised_again_by_the_studys_loop():
+    from liggghts_driver.study.schedule import _Interrupts
+
+    class Interrupted:
+        def __del__(self):  # Python reports an exception raised here and goes on
+            signal.raise_signal(signal.SIGINT)
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    seen = []
+    with _Interrupts() as interrupts:
+        interrupts.check()  # nothing received yet
+        hook, sys.unraisablehook = sys.unraisablehook, seen.append
+        try:
+            Interrupted()
+        finally:
+            sys.unraisablehook = hook
+        assert len(seen) == 1 and isinstance(seen[0].exc_value, KeyboardInterrupt)
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.check()
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+
+
 @pytest.mark.liggghts
 def test_ctrl_c_stops_the_study_and_every_liggghts_and_a_rerun_finishes(study_dir):
     path = write_study(study_dir / "s.toml", grid={"bulldozer.cycles": [40], "model.seed": [3, 5]},
@@ -356,7 +378,7 @@ def test_ctrl_c_stops_the_study_and_every_liggghts_and_a_rerun_finishes(study_di
     cmd = [sys.executable, "-m", "liggghts_driver.cli", "study", "run", str(path), "--runs", str(root), "--no-post"]
     # its own process group, like a terminal's foreground job: Ctrl-C reaches the workers too
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    for _ in range(600):
+    for _ in range(2400):  # two minutes: a cluster and two runs start slowly beside other work
         pid_files = list((root / "s").glob("*/liggghts.pid"))
         if len(pid_files) == 2:
             break
@@ -364,8 +386,8 @@ def test_ctrl_c_stops_the_study_and_every_liggghts_and_a_rerun_finishes(study_di
     assert len(pid_files) == 2, proc.stderr.read() if proc.poll() is not None else "runs did not start"
     pids = [int(p.read_text()) for p in pid_files]
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out, err)
     assert "interrupted" in err
     time.sleep(0.2)
     for pid in pids:

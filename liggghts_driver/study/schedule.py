@@ -204,13 +204,13 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
         return StudyResult(write_summary(study, root), (), skipped)
     schedule = _Schedule(todo, _packing_sources(study, study_dir), reuse_packing)
     bar = _Progress(study, len(todo), progress)
-    previous_term = _raise_on_sigterm()
     try:
-        with open_client(study.cluster, study.cluster.cores or study.cores_per_run, len(todo), scheduler,
-                         study_dir / "jobs", dashboard) as (client, cluster, n_workers):
+        with _Interrupts() as interrupts, \
+                open_client(study.cluster, study.cluster.cores or study.cores_per_run, len(todo), scheduler,
+                            study_dir / "jobs", dashboard) as (client, cluster, n_workers):
             if dashboard:
                 bar.bar.write(f"Dask dashboard: {client.dashboard_link}")
-            _drive(client, cluster, n_workers, study, study_dir, schedule, bar, after, runner)
+            _drive(client, cluster, n_workers, study, study_dir, schedule, bar, after, runner, interrupts)
     except KeyboardInterrupt:
         bar.close()
         write_summary(study, root)
@@ -218,13 +218,11 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
                                "(run it again to go on: finished runs are kept)") from None
     finally:
         bar.close()
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, previous_term)
     return StudyResult(write_summary(study, root), tuple(r.id for r in todo), skipped)
 
 
 def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: _Schedule,
-           progress: _Progress, after, runner=None) -> None:
+           progress: _Progress, after, runner=None, interrupts: "_Interrupts | None" = None) -> None:
     """Submit what the schedule allows, collect what ends, until nothing is left; on Ctrl-C, stop."""
     from distributed import wait
 
@@ -257,6 +255,8 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
         submit()
         last_scale = time.monotonic()
         while in_flight:
+            if interrupts is not None:
+                interrupts.check()
             try:
                 done = wait(list(in_flight), timeout=1, return_when="FIRST_COMPLETED").done
             except TimeoutError:
@@ -348,12 +348,29 @@ def _stop(client, token: str, in_flight: dict, started: set[str], schedule: _Sch
             record_outcome(study_dir / run.id, run.scene, "interrupted", "study interrupted")
 
 
-def _raise_on_sigterm():
-    """SIGTERM (e.g. scancel of a study driven from a batch job) stops the study like Ctrl-C."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
+class _Interrupts:
+    """Ctrl-C and SIGTERM (e.g. scancel of a study driven from a batch job) stop the study: each
+    raises KeyboardInterrupt wherever the main thread is, and is remembered, so that one raised
+    inside a finaliser or a callback (where Python reports it and goes on) is raised again by the
+    study's loop within a second. SIGINT stays ignored where the study's parent ignored it."""
 
-    def on_term(signum, frame):
+    def __enter__(self):
+        self.received = threading.Event()
+        self.previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                if not (sig == signal.SIGINT and signal.getsignal(sig) == signal.SIG_IGN):
+                    self.previous[sig] = signal.signal(sig, self._raise)
+        return self
+
+    def _raise(self, signum, frame):
+        self.received.set()
         raise KeyboardInterrupt
 
-    return signal.signal(signal.SIGTERM, on_term)
+    def check(self) -> None:
+        if self.received.is_set():
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
