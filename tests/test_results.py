@@ -12,7 +12,7 @@ import pytest
 from analysis.physics.convection import MeanField
 from analysis.reports.records import figure_data, figure_record
 from liggghts_driver.runfolder import write_manifest
-from liggghts_driver.study import StudyError, load_study, records_table, study_records, update_records
+from liggghts_driver.study import StudyError, load_study, records_table, study_records, summary_table, update_records
 from liggghts_driver.study.results import record_path, strict_json
 from tests.test_study import write_scene, write_study
 
@@ -212,13 +212,13 @@ def test_the_cost_of_all_attempts_counts_every_leg_and_the_last_attempt_alone_is
 
 def _recorded_study(tmp_path, tiny_dict, until_steady):
     from liggghts_driver.study.results import make_record, record_text
-    from liggghts_driver.study.schedule import _is_recorded
+    from liggghts_driver.study.results import is_recorded
 
     if until_steady:
         tiny_dict["bulldozer"].update(cycles=10, until_steady=True, steady_window_cycles=3)
     write_scene(tmp_path / "tiny.toml", tiny_dict)
     study = load_study(write_study(tmp_path / "s.toml", grid={"bulldozer.amplitude_m": [0.003, 0.004]}))
-    return study, make_record, record_text, _is_recorded
+    return study, make_record, record_text, is_recorded
 
 
 def test_a_run_recorded_on_another_machine_is_not_run_again_without_its_folder(tmp_path, tiny_dict):
@@ -236,10 +236,15 @@ def test_a_run_recorded_on_another_machine_is_not_run_again_without_its_folder(t
     result = run_study(study, root, progress=False)     # nothing to run: no cluster is started
     assert result.ran == () and set(result.skipped) == {r.id for r in study.runs}
     assert not any((study.directory(root) / r.id).exists() for r in study.runs)
+    table = summary_table(study, root)   # the status of a study spread over machines
+    assert list(table["status"]) == ["done", "done"] and table["reason"].str.contains("no run folder here").all()
+    assert list(table["cycles_done"]) == [r.scene.bulldozer.cycles for r in study.runs]
     # a record of another scene (the other stroke's) does not stand for this run
     other = study_records(study, root)[0][study.runs[1].id]
     assert not is_recorded(study.runs[0], other)
     assert not is_recorded(study.runs[0], {**other, "status": "failed"}) and not is_recorded(study.runs[0], None)
+    record_path(study, study.runs[1].id, root).unlink()
+    assert list(summary_table(study, root)["status"]) == ["done", "pending"]
 
 
 def test_an_until_steady_record_stands_for_its_run_when_it_stopped(tmp_path, tiny_dict):

@@ -13,6 +13,8 @@ import math
 from pathlib import Path
 
 from ..runfolder import read_manifest, write_text_atomic
+from ..runner import same_scene
+from ..scene import stated_of
 from .spec import DEFAULT_ROOT, Study
 
 SCHEMA = "embankment.result/1"
@@ -39,6 +41,33 @@ def read_record(path: Path) -> dict | None:
     except (FileNotFoundError, json.JSONDecodeError):
         return None
     return rec if isinstance(rec, dict) and rec.get("schema") == SCHEMA else None
+
+
+def is_recorded(run, record: dict | None) -> bool:
+    """Whether the run's result file (`record_path`; `run` a StudyRun) holds this scene's finished run, so
+    that a study grows across machines: a run recorded elsewhere is not run again here. For an
+    until-steady scene the recorded scene holds the cycles actually run; it counts when it stopped
+    (steady, or at this scene's upper bound) and states the same otherwise. A record written
+    before records kept `until_steady` counts when it ended below the bound (such a run only
+    stops early when steady)."""
+    if not record or record.get("status") != "done":
+        return False
+    if same_scene(record, run.scene):
+        return True
+    b = run.scene.bulldozer
+    cycles = ((record.get("scene") or {}).get("bulldozer") or {}).get("cycles")
+    if not b.until_steady or not isinstance(cycles, int):
+        return False
+    steady = record.get("until_steady")
+    stopped = (bool(steady.get("stopped")) and steady.get("max_cycles") == b.cycles) if steady is not None \
+        else cycles < b.cycles
+    stated = stated_of(record.get("scene"))
+    if not stopped or stated is None:
+        return False
+    wanted = run.scene.stated()
+    for d in (stated, wanted):
+        d.get("bulldozer", {}).pop("cycles", None)
+    return stated == wanted
 
 
 def make_record(study: Study, run, manifest: dict) -> dict:

@@ -16,11 +16,10 @@ from .. import checkpoints
 from ..derived import derive
 from ..runfolder import SETTLED_FILE, read_manifest
 from ..runner import same_scene
-from ..scene import stated_of
 from .cluster import machine_cores, open_client
 from .spec import DEFAULT_ROOT, Study, StudyInterrupted, StudyRun
 from .adopt import adopt_earlier_ids
-from .results import read_record, record_path, update_records
+from .results import is_recorded, read_record, record_path, update_records
 from .table import write_summary
 from .worker import execute_run, record_outcome, stop_runs
 
@@ -50,33 +49,6 @@ def _is_done(run: StudyRun, directory: Path, after) -> bool:
     if run.scene.bulldozer.until_steady and steady.get("stopped") and steady.get("max_cycles") == run.scene.bulldozer.cycles:
         return True
     return same_scene(m, run.scene)
-
-
-def _is_recorded(run: StudyRun, record: dict | None) -> bool:
-    """Whether the run's result file (`results.record_path`) holds this scene's finished run, so
-    that a study grows across machines: a run recorded elsewhere is not run again here. For an
-    until-steady scene the recorded scene holds the cycles actually run; it counts when it stopped
-    (steady, or at this scene's upper bound) and states the same otherwise. A record written
-    before records kept `until_steady` counts when it ended below the bound (such a run only
-    stops early when steady)."""
-    if not record or record.get("status") != "done":
-        return False
-    if same_scene(record, run.scene):
-        return True
-    b = run.scene.bulldozer
-    cycles = ((record.get("scene") or {}).get("bulldozer") or {}).get("cycles")
-    if not b.until_steady or not isinstance(cycles, int):
-        return False
-    steady = record.get("until_steady")
-    stopped = (bool(steady.get("stopped")) and steady.get("max_cycles") == b.cycles) if steady is not None \
-        else cycles < b.cycles
-    stated = stated_of(record.get("scene"))
-    if not stopped or stated is None:
-        return False
-    wanted = run.scene.stated()
-    for d in (stated, wanted):
-        d.get("bulldozer", {}).pop("cycles", None)
-    return stated == wanted
 
 
 def _packing_sources(study: Study, study_dir: Path) -> dict[str, Path]:
@@ -197,7 +169,7 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
     study_dir.mkdir(parents=True, exist_ok=True)
     adopt_earlier_ids(study, root)
     todo = [r for r in study.runs if not _is_done(r, study_dir / r.id, after)
-            and not _is_recorded(r, read_record(record_path(study, r.id, root)))]
+            and not is_recorded(r, read_record(record_path(study, r.id, root)))]
     todo_ids = {r.id for r in todo}
     skipped = tuple(r.id for r in study.runs if r.id not in todo_ids)
     if not todo:

@@ -8,7 +8,7 @@ import socket
 from pathlib import Path
 
 from ..runfolder import atomic_path, is_locked, read_manifest
-from .results import update_records
+from .results import is_recorded, read_record, record_path, update_records
 from .running import run_progress
 from .spec import DEFAULT_ROOT, Study, flatten
 
@@ -22,14 +22,16 @@ def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
     (dotted key), status, reason, post-processing error, wall time, particle-steps/s, grains,
     start and end, `cycles_done` and `eta_s` (s; of running runs, from their screen output:
     `running.run_progress`), `packing_reused`, `packing_key`, the overrides as JSON, and the run's
-    `metrics` as `metrics.<name>` columns. A run not started yet is `pending`."""
+    `metrics` as `metrics.<name>` columns. A run with no folder here is `done` from its result
+    file when that holds its finished scene (`results.is_recorded`: run on another machine), and
+    `pending` otherwise."""
     import pandas as pd
 
     study_dir = study.directory(root)
     keys = list(dict.fromkeys(k for r in study.runs for k in r.overrides))
     rows = []
     for run in study.runs:
-        m = read_manifest(study_dir / run.id) or {"status": "pending"}
+        m = read_manifest(study_dir / run.id) or _from_record(study, run, root)
         if m.get("status") == "running" and m.get("host") == socket.gethostname() \
                 and not is_locked(study_dir / run.id):  # its driver died without a word
             m = {**m, "status": "interrupted", "reason": "its driver is gone (the run folder is not locked)"}
@@ -50,6 +52,14 @@ def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
             if not values.map(lambda v: isinstance(v, str)).all() and not values.map(_is_number).all():
                 df[col] = df[col].map(lambda v: v if v is None or isinstance(v, str) else json.dumps(v))
     return df
+
+
+def _from_record(study: Study, run, root) -> dict:
+    path = record_path(study, run.id, root)
+    record = read_record(path)
+    if not is_recorded(run, record):
+        return {"status": "pending"}
+    return {**record, "reason": f"its result file {path} (no run folder here)"}
 
 
 def _cell(value):
