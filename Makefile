@@ -30,9 +30,8 @@ demo: setup
 	$(VENV)/bin/embankment view runs/demo --png runs/demo/figures/packing.png
 	@echo "demo: runs/demo (manifest.json, demo.h5, figures/)"
 
-# two processes (pytest-xdist), a test file each: a file's module fixtures (its SLURM) stay in one
 test: setup
-	$(VENV)/bin/pytest -q -ra -n 2 --dist loadfile --durations=15
+	$(VENV)/bin/pytest -q -ra --durations=15
 
 clean-runs:
 	find runs -mindepth 1 -maxdepth 1 -type d -exec rm -rf {} +
