@@ -357,6 +357,8 @@ def test_a_ctrl_c_that_a_finaliser_swallowed_is_raised_again_by_the_studys_loop(
 
     before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     seen = []
+    # as in a program started from a terminal (an earlier test of this process may have left it ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     with _Interrupts() as interrupts:
         interrupts.check()  # nothing received yet
         hook, sys.unraisablehook = sys.unraisablehook, seen.append
@@ -367,7 +369,8 @@ def test_a_ctrl_c_that_a_finaliser_swallowed_is_raised_again_by_the_studys_loop(
         assert len(seen) == 1 and isinstance(seen[0].exc_value, KeyboardInterrupt)
         with pytest.raises(KeyboardInterrupt):
             interrupts.check()
-    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler and signal.getsignal(signal.SIGTERM) == before[1]
+    signal.signal(signal.SIGINT, before[0])
 
 
 @pytest.mark.liggghts
@@ -377,7 +380,10 @@ def test_ctrl_c_stops_the_study_and_every_liggghts_and_a_rerun_finishes(study_di
     root = study_dir / "runs"
     cmd = [sys.executable, "-m", "liggghts_driver.cli", "study", "run", str(path), "--runs", str(root), "--no-post"]
     # its own process group, like a terminal's foreground job: Ctrl-C reaches the workers too
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # SIGINT as a terminal gives it: a child inherits an ignored SIGINT, and an earlier test of this
+    # process may have left it ignored (the study then, rightly, ignores it too)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     for _ in range(2400):  # two minutes: a cluster and two runs start slowly beside other work
         pid_files = list((root / "s").glob("*/liggghts.pid"))
         if len(pid_files) == 2:
