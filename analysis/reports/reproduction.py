@@ -484,8 +484,12 @@ def _material_tag(mat) -> str:
 
 
 def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) -> None:
-    a = compare[compare["setting"] == ctx.base["setting"]]["share_bulk"].dropna()
-    b = compare[compare["setting"] == high["setting"]]["share_bulk"].dropna()
+    def sides(col):
+        """`col` of the base's runs and of `high`'s, each without NaN (empty where it is not measured)."""
+        return tuple(compare.loc[compare["setting"] == m["setting"]].get(col, pd.Series(dtype=float)).dropna()
+                     for m in (ctx.base, high))
+
+    a, b = sides("share_bulk")
     if len(a) < 2 or len(b) < 2:
         return
     tag = _material_tag(high)
@@ -501,16 +505,14 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
             f"{high['phi_w']:g} deg ({high['setting']}; {domain}): {_pm(b)}, against {_pm(a)} at phi = "
             f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
             f"{len(b)} and {len(a)} runs).")
-    fa = compare[compare["setting"] == ctx.base["setting"]].get("bulk_flux_share", pd.Series(dtype=float)).dropna()
-    fb = compare[compare["setting"] == high["setting"]].get("bulk_flux_share", pd.Series(dtype=float)).dropna()
+    fa, fb = sides("bulk_flux_share")
     if len(fa) >= 2 and len(fb) >= 2:
         ft = stats.ttest_ind(fb, fa, equal_var=False)
         doc.number("bulk_flux_share.base", fa, "")
         doc.number(f"bulk_flux_share.{tag}", fb, "", welch_t=float(ft.statistic), p_value=float(ft.pvalue))
         text += (f" Counted as flux (the share of the circulation leaving the boundary layers): {_pm(fb)} "
                  f"against {_pm(fa)} (Welch t = {ft.statistic:.2f}, p = {ft.pvalue:.2g}).")
-    da = compare[compare["setting"] == ctx.base["setting"]]["beta_drift"].dropna()
-    db = compare[compare["setting"] == high["setting"]]["beta_drift"].dropna()
+    da, db = sides("beta_drift")
     if len(db) >= 2:
         zero = stats.ttest_1samp(db, 0.0)
         doc.number(f"beta_drift.{tag}", db, "deg/cycle", t=float(zero.statistic), p_value=float(zero.pvalue))

@@ -194,7 +194,7 @@ def run_study(study: Study, root: str | Path = DEFAULT_ROOT, *, scheduler: str |
 
 
 def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: _Schedule,
-           progress: _Progress, after, runner=None, interrupts: "_Interrupts | None" = None) -> None:
+           progress: _Progress, after, runner, interrupts: "_Interrupts") -> None:
     """Submit what the schedule allows, collect what ends, until nothing is left; on Ctrl-C, stop."""
     from distributed import wait
 
@@ -227,8 +227,7 @@ def _drive(client, cluster, n_workers, study: Study, study_dir: Path, schedule: 
         submit()
         last_scale = time.monotonic()
         while in_flight:
-            if interrupts is not None:
-                interrupts.check()
+            interrupts.check()
             try:
                 done = wait(list(in_flight), timeout=1, return_when="FIRST_COMPLETED").done
             except TimeoutError:
