@@ -30,8 +30,9 @@ demo: setup
 	$(VENV)/bin/embankment view runs/demo --png runs/demo/figures/packing.png
 	@echo "demo: runs/demo (manifest.json, demo.h5, figures/)"
 
+# two processes; --dist loadfile keeps a file's tests (its module fixtures, its SLURM cluster) in one
 test: setup
-	$(VENV)/bin/pytest -q -ra --durations=15
+	$(VENV)/bin/pytest -q -ra --durations=15 -n 2 --dist loadfile
 
 clean-runs:
 	find runs -mindepth 1 -maxdepth 1 -type d -exec rm -rf {} +
