@@ -55,12 +55,27 @@ def motion_command(scene: Scene) -> str:
     exactly, whatever the number of harmonics kept.
     """
     b = scene.bulldozer
+    if b.drive == "box":
+        return shake_command(scene)
     ks, cs = _harmonics(scene)
     amps = " ".join(f"{c:.12g}" for c in cs)
     phases = " ".join("0" for _ in ks)
     periods = " ".join(f"{b.period_s / k:.12g}" for k in ks)
     return (f"fix wallmove all move/mesh mesh bulldozer viblin axis 1.0 0.0 0.0 order {len(ks)} "
             f"amplitude {amps} phase {phases} period {periods}")
+
+
+def shake_command(scene: Scene) -> str:
+    """drive = box: the box moves by x(t) = x0 (1 - cos wt) / 2 and the grains are followed in its
+    frame, where every grain feels the inertial acceleration -x''(t) = -(x0/2) w^2 cos(wt) along x
+    (a second gravity, evaluated every step from t = step * dt: continuous across a restart, whose
+    step it keeps). The wall's mesh stays at rest."""
+    b = scene.bulldozer
+    w = 2 * math.pi / b.period_s
+    dt = derive(scene).timestep_s
+    return (f"variable        shake equal {-b.amplitude_m / 2 * w**2:.12g}*cos({w:.12g}*step*{dt:.17g})     "
+            "# the box's inertial acceleration along x (m/s^2)\n"
+            "fix shake       all gravity v_shake vector 1.0 0.0 0.0     # the box is shaken; the wall is at rest in it")
 
 
 def _harmonics(scene: Scene) -> tuple[list[int], list[float]]:
@@ -153,7 +168,8 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False, resum
         "cos_slope": math.cos(math.radians(scene.geometry.initial_slope_deg)), "motion": motion_command(scene),
         "packing": packing, "packing_file": PACKING_FILE, "settled_file": SETTLED_FILE,
         "fill_file": FILL_FILE, "fill_count": d.fill_count, "floor_file": FLOOR_FILE, "face_file": FACE_FILE,
-        "face_motion": face_motion(scene, d) if d.rough_face_count else None,
+        "face_motion": (face_motion(scene, d) if scene.bulldozer.drive == "wall" else ("0.0", "0.0"))
+        if d.rough_face_count else None,
         "bodies_file": BODIES_FILE,
         "turned_marker": " turned=${nturned}" if cylinders and scene.grains.turned_fraction > 0 else "",
         "wall_stl": WALL_STL, "strobe_file": strobe_file(scene.output.dump_format), "force_file": FORCE_FILE,

@@ -19,6 +19,7 @@ from .errors import SceneError
 
 MODEL_KINDS = ("inplane", "plates", "cylinders")
 WAVEFORMS = ("cosine", "triangle")
+DRIVES = ("wall", "box")
 DUMP_FORMATS = ("text", "binary")
 FILLS = ("lattice", "random")
 SLOPE_PIVOTS = ("wall", "middle")
@@ -128,6 +129,11 @@ class Bulldozer:
                                 "face (the mesh moves behind them), on a lowest grain of the smallest grains' diameter "
                                 "as low as they sit, so none is pinched under the face; their friction with the pile is wall_friction_deg, "
                                 "their roughness adds to it (phi_w ~ phi); inplane and plates only")
+    drive: str = spec(_rule(lambda v: v in DRIVES, f"must be one of {', '.join(DRIVES)}"), "wall",
+                      doc="what x(t) moves: wall = the bulldozer, in a box at rest; box = the whole box (floor, "
+                          "walls, plates and the bulldozer at rest in it), a horizontally shaken box, simulated in "
+                          "its own frame by the inertial acceleration -x''(t) on every grain: the angle of repose "
+                          "under the same shaking as the wall's; cosine waveform, inplane and plates only")
     until_steady: bool | None = spec(None, None,
                                      doc="stop before `cycles` (then an upper bound) once the free-surface slope and "
                                          "the peak push force are both steady over the last `steady_window_cycles` "
@@ -477,6 +483,12 @@ def _mixture_problems(scene: Scene) -> list[tuple[str, object, str]]:
         problems.append(("[geometry] rough_floor", True, "applies to kind = inplane or plates only"))
     if m.kind == "cylinders" and scene.bulldozer.rough_face:
         problems.append(("[bulldozer] rough_face", True, "applies to kind = inplane or plates only"))
+    if scene.bulldozer.drive == "box":
+        if m.kind == "cylinders":
+            problems.append(("[bulldozer] drive", "box", "applies to kind = inplane or plates only"))
+        if scene.bulldozer.waveform != "cosine":
+            problems.append(("[bulldozer] drive", "box", f"needs waveform = cosine (the {scene.bulldozer.waveform}'s "
+                             "acceleration is a train of kicks, not a force a shaken box can be given)"))
     return problems
 
 
@@ -637,6 +649,7 @@ def scene_reference() -> str:
             "- `plates`: grains no longer than the plate gap; with a mixture, the gap below twice the smallest grain;",
             "- a mixture sets both `small_fraction` > 0 and `small_diameter_ratio` < 1;",
             "- `rough_floor` and `rough_face` with inplane and plates only; `fill = lattice` not with cylinders;",
+            "- `drive = box` with inplane and plates only, and the cosine waveform;",
             "- `cylinders`: `length_m` within [0.5, 2] diameters (default D), the gap (`plate_gap` times L) at most",
             f"  {CYLINDER_MAX_GAP} L, one MPI process, no lid;"
             " `end_spheres` only with cylinders;",

@@ -299,3 +299,47 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
     (tmp_path / "bad.toml").write_text(text.replace('name = "reproduce-reduced"', 'name = "x"\ncalibration = "../up"'))
     with pytest.raises(StudyError, match=re.escape("calibration = '../up': must name a folder of <root>/results/")):
         load_study(tmp_path / "bad.toml")
+
+
+def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_it(tmp_path):
+    import pandas as pd
+
+    from analysis.reports.reproduction import Context, Doc, Measured, _vibrated_repose
+    from liggghts_driver.flows.reproduce import repose_slopes
+
+    text = REDUCED.read_text().replace('base = "reduced-base.toml"', f'base = "{REDUCED.parent / "reduced-base.toml"}"')
+    (tmp_path / "own.toml").write_text(text.replace('name = "reproduce-reduced"',
+                                                    'name = "reproduce-reduced"\nrepose = "pile-shaken"'))
+    study = load_study(tmp_path / "own.toml")
+    assert study.repose == "pile-shaken" and repose_slopes(load_study(REDUCED), tmp_path) == ((), "")
+    with pytest.raises(FileNotFoundError, match="pile-shaken.*no measured run with bulldozer.drive = box"):
+        repose_slopes(study, tmp_path)
+    folder = tmp_path / "results" / "pile-shaken"
+    folder.mkdir(parents=True)
+
+    def record(drive, beta):
+        return {"scene": {"bulldozer": {"drive": drive}},
+                "measured": {"row": {"beta_steady_deg": beta}, "per_cycle": {"cycle": [0], "beta_deg": [beta]}}}
+    # a wall-driven run and an unmeasured one in the folder are not the vibrated repose angle
+    for name, rec in (("a", record("box", 11.0)), ("b", record("box", 12.0)), ("c", record("wall", 30.0)),
+                      ("d", {"scene": {"bulldozer": {"drive": "box"}}})):
+        (folder / f"{name}.json").write_text(json.dumps(rec))
+    slopes, source = repose_slopes(study, tmp_path)
+    assert slopes == (11.0, 12.0) and source.endswith("results/pile-shaken")
+
+    # a start far below the shaken pile differs (Welch's t over both ensembles), one at it does not
+    starts = pd.DataFrame({"initial_slope_deg": [0.0] * 3 + [20.0] * 3,
+                           "beta_steady_deg": [6.0, 6.2, 6.4, 11.0, 12.5, 11.2]})
+    m = Measured(starts, {}, {}, "s", "s.toml", "runs/s", [])
+    ctx = Context(starts, starts, starts, starts, {}, {}, {}, slopes, source)
+    doc = Doc(m, tmp_path, tmp_path)
+    sentence = _vibrated_repose(doc, ctx, starts)
+    assert "vibrated repose angle 11.5 +/- 6.4 (n = 2) deg" in sentence
+    assert re.search(r"flat start -5\.3 deg \(Welch t = -[\d.]+, p = [\d.e-]+, 3 and 2 runs: differs\)", sentence)
+    assert re.search(r"20 deg start \+0\.1 deg \(Welch t = [\d.]+, p = [\d.]+, 3 and 2 runs: not distinguishable\)",
+                     sentence)
+    keys = {n["key"]: n for n in doc.numbers}
+    assert keys["base.vibrated_repose_deg"]["n"] == 2
+    assert keys["base.beta_steady_minus_vibrated_repose_deg.start_0"]["p_value"] < 0.05
+    assert _vibrated_repose(Doc(m, tmp_path, tmp_path), Context(starts, starts, starts, starts, {}, {}, {}),
+                            starts) == ""

@@ -53,6 +53,9 @@ class Measured:
     # phi (deg) of each seed of a calibration of the base pile apart from the runs, and its folder
     calibration_phi_deg: tuple = ()
     calibration_source: str = ""
+    # steady slopes (deg) of the base pile shaken in its box (the vibrated angle of repose), and their folder
+    repose_deg: tuple = ()
+    repose_source: str = ""
 
 
 def write_report(m: Measured, path: Path) -> None:
@@ -96,13 +99,15 @@ class Context:
     materials: dict          # material (the runs' `material` value) -> calibration and theory
     per_cycle: dict
     analyses: dict
+    repose: tuple = ()       # the vibrated angle of repose, deg, one per shaken-box run
+    repose_source: str = ""
 
     @classmethod
     def of(cls, m: Measured) -> "Context":
         runs = m.runs
         ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
         return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source),
-                   m.per_cycle, m.analyses)
+                   m.per_cycle, m.analyses, tuple(m.repose_deg), m.repose_source)
 
     @property
     def base(self):
@@ -247,10 +252,40 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
                        unit="deg", p_value=c.p_value, n=c.n)
     doc.p(f"The other alternative, the angle of repose: in Coulomb's reading the steepest stable slope "
           f"is phi itself (the paper's condition beta < phi), here {phi:.1f} deg (standard error "
-          f"{phi_se:.1f}): " + "; ".join(repose) + ". The angle of repose of the pile under vibration is "
-          "not measured by this project.")
+          f"{phi_se:.1f}): " + "; ".join(repose) + ".")
+    vibrated = _vibrated_repose(doc, ctx, starts)
     doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts)
-                + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + ".")
+                + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + "." + vibrated)
+
+
+def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
+    """Each start's steady slope against the vibrated angle of repose (the steady slopes of the
+    same pile shaken in its box by the wall's x(t), `Context.repose`): Welch's t, as both sides are
+    ensembles of seeds. Returns the finding's sentence ("" without such runs)."""
+    if not ctx.repose:
+        doc.p("The angle of repose of the pile under vibration is not measured for this study (no `repose` "
+              "results named in its study file).")
+        return ""
+    v = pd.Series(ctx.repose, dtype=float)
+    doc.number("base.vibrated_repose_deg", v, "deg", note=f"the pile shaken in its box; {ctx.repose_source}")
+    parts = []
+    for slope, g in starts.groupby("initial_slope_deg"):
+        b = g["beta_steady_deg"].dropna()
+        label = "flat" if slope == 0 else f"{slope:g} deg"
+        if len(b) < 2 or len(v) < 2:
+            parts.append(f"{label} start {b.mean() - v.mean():+.1f} deg (n = {len(b)} and {len(v)}: not settled)")
+            continue
+        test = stats.ttest_ind(b, v, equal_var=False)
+        verdict = "differs" if test.pvalue < 0.05 else "not distinguishable"
+        parts.append(f"{label} start {b.mean() - v.mean():+.1f} deg (Welch t = {test.statistic:.2f}, "
+                     f"p = {test.pvalue:.2g}, {len(b)} and {len(v)} runs: {verdict})")
+        doc.number(f"base.beta_steady_minus_vibrated_repose_deg.start_{slope:g}", value=float(b.mean() - v.mean()),
+                   unit="deg", welch_t=float(test.statistic), p_value=float(test.pvalue), n=len(b))
+    doc.p(f"The third alternative, the angle of repose under vibration: the same pile, started steep, its "
+          f"whole box shaken by the wall's own x(t) with the wall at rest in it (`bulldozer.drive = "
+          f"\"box\"`; results in `{ctx.repose_source}`), relaxes to {_pm(v)} deg. Against it: "
+          + "; ".join(parts) + ".")
+    return f" Against the vibrated repose angle {_pm(v)} deg: " + "; ".join(parts) + "."
 
 
 def hardening_section(doc: "Doc", ctx: Context) -> None:

@@ -68,12 +68,13 @@ def roles(study: Study) -> pd.DataFrame:
                      "friction_deg": s.material.friction_deg,
                      "wall_friction_deg": s.material.wall_friction_deg,
                      "rolling_friction": s.material.rolling_friction, "rough_face": s.bulldozer.rough_face,
-                     "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
+                     "drive": s.bulldozer.drive, "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
                      "length_m": s.geometry.length_m, "wedge_needs_m": _wedge_needs(s), **_model(s)})
     table = pd.DataFrame(rows)
     base = Counter(table["material"]).most_common(1)[0][0]
     table["base_material"] = [m == base for m in table["material"]]
-    flat_free = table["base_material"] & (table["initial_slope_deg"] == 0) & (table["lid_kg"] == 0)
+    flat_free = (table["base_material"] & (table["initial_slope_deg"] == 0) & (table["lid_kg"] == 0)
+                 & (table["drive"] == "wall"))
     table["sweep"] = flat_free
     ref = table.loc[flat_free, "amplitude_m"].max() if flat_free.any() else table["amplitude_m"].max()
     table["at_ref"] = np.isclose(table["amplitude_m"], ref)
@@ -87,6 +88,8 @@ def _label(r) -> str:
         parts.append(f"start {r.initial_slope_deg:g} deg")
     if r.lid_kg:
         parts.append(f"lid {r.lid_kg * 1e3:g} g")
+    if r.drive == "box":
+        parts.append("the box shaken, the wall at rest in it")
     if not r.base_material:
         parts.append(f"contact friction {r.friction_deg:g} deg, rolling {r.rolling_friction:g}, "
                      f"wall friction {r.wall_friction_deg:g} deg" + (", rough face" if r.rough_face else ""))
@@ -134,10 +137,32 @@ def collect(study: Study, root=DEFAULT_ROOT):
             projections[f"The `{scale}` study (`{_display(path)}`)"] = (
                 len(other), float(other["particle_steps_estimate"].sum()))
     phi, source = calibration_phi(study, root)
+    repose, repose_source = repose_slopes(study, root)
     return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
                     _display(study.directory(root)), missing, projections,
                     results=_display(results_dir(study, root)), calibration_phi_deg=phi,
-                    calibration_source=source)
+                    calibration_source=source, repose_deg=repose, repose_source=repose_source)
+
+
+def repose_slopes(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...], str]:
+    """The steady slope (deg) of each measured run of the study's shaken-box study (`repose` in
+    the study file: `<root>/results/<name>/*.json`, records measured by `embankment reproduce`
+    of that study), and where they were read from; () and "" for a study without one."""
+    if study.repose is None:
+        return (), ""
+    folder = Path(root) / RESULTS_DIR / study.repose
+    slopes = []
+    for path in sorted(folder.glob("*.json")):
+        rec = json.loads(path.read_text())
+        if rec.get("scene", {}).get("bulldozer", {}).get("drive") != "box" or "measured" not in rec:
+            continue
+        row, _, _ = from_record(rec["measured"])
+        if np.isfinite(row.get("beta_steady_deg", np.nan)):
+            slopes.append(float(row["beta_steady_deg"]))
+    if not slopes:
+        raise FileNotFoundError(f"study {study.name}: repose = {study.repose!r} names {folder}, which holds no "
+                                "measured run with bulldozer.drive = box (embankment reproduce --study ... of it)")
+    return tuple(slopes), _display(folder)
 
 
 def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...], str]:

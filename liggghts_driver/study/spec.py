@@ -15,6 +15,9 @@ then for the next): with seeds in the grid, a study stopped part-way then has ev
 fewer seeds rather than some settings with all of them. The order changes no run id.
 `calibration = "<name>"` names a folder of result files, `<root>/results/<name>/`, that calibrate
 the study's base pile apart from its runs (a reproduction reads phi from its `seeds-*.json`).
+`repose = "<name>"` names the result files of a study of the base pile shaken in its box
+(`bulldozer.drive = "box"`): a reproduction compares its slopes with their steady slopes, the
+vibrated angle of repose.
 
 Each run lives in `<root>/<study name>/<run id>/`, a run folder of `run_scene`; the id is a readable
 prefix of its overrides plus a hash of the resolved scene, so the same scene keeps its folder.
@@ -118,6 +121,7 @@ class Study:
     cluster: ClusterSpec
     duplicates: tuple[str, ...] = ()   # override sets dropped because they resolve to an earlier run's scene
     calibration: str | None = None     # a results folder (<root>/results/<name>/) calibrating the base pile
+    repose: str | None = None          # a results folder of the base pile shaken in its box (drive = box)
 
     def directory(self, root: str | Path = DEFAULT_ROOT) -> Path:
         return Path(root) / self.name
@@ -136,7 +140,7 @@ def load_study(path: str | Path) -> Study:
     source = str(path)
     data = _read_toml(path, source)
     problems: list = []
-    known = ("name", "base", "grid", "runs", "cluster", "order", "calibration")
+    known = ("name", "base", "grid", "runs", "cluster", "order", "calibration", "repose")
     for key in data:
         if key not in known:
             problems.append((None, {}, key, data[key], f"unknown key or table; known: {', '.join(known)}"))
@@ -154,10 +158,11 @@ def load_study(path: str | Path) -> Study:
             base = read_toml(base_path)
         except TomlFileProblem as e:
             problems.append((None, {}, "base", data["base"], f"{e.rule} ({base_path})"))
-    calibration = data.get("calibration")
-    if calibration is not None and (not isinstance(calibration, str) or not NAME_RE.match(calibration)):
-        problems.append((None, {}, "calibration", calibration,
-                         "must name a folder of <root>/results/ (1-100 letters, digits, '_', '-', '.')"))
+    calibration, repose = data.get("calibration"), data.get("repose")
+    for key, value in (("calibration", calibration), ("repose", repose)):
+        if value is not None and (not isinstance(value, str) or not NAME_RE.match(value)):
+            problems.append((None, {}, key, value,
+                             "must name a folder of <root>/results/ (1-100 letters, digits, '_', '-', '.')"))
     cluster = _cluster_spec(data.get("cluster", {}), problems)
     order = data.get("order", "runs-first")
     if order not in ORDERS:
@@ -173,7 +178,7 @@ def load_study(path: str | Path) -> Study:
     if problems:
         raise StudyError(problems, source)
     return Study(name=name, path=path.resolve(), base=base_path, runs=tuple(runs), cluster=cluster,
-                 duplicates=tuple(duplicates), calibration=calibration)
+                 duplicates=tuple(duplicates), calibration=calibration, repose=repose)
 
 
 def _read_toml(path: Path, source: str) -> dict:
