@@ -311,7 +311,7 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     (tmp_path / "own.toml").write_text(text.replace('name = "reproduce-reduced"',
                                                     'name = "reproduce-reduced"\nrepose = "pile-shaken"'))
     study = load_study(tmp_path / "own.toml")
-    assert study.repose == "pile-shaken" and repose_slopes(load_study(REDUCED), tmp_path) == ((), "")
+    assert study.repose == "pile-shaken" and repose_slopes(load_study(REDUCED), tmp_path) == ((), (), "")
     with pytest.raises(FileNotFoundError, match="pile-shaken.*no measured run with bulldozer.drive = box"):
         repose_slopes(study, tmp_path)
     folder = tmp_path / "results" / "pile-shaken"
@@ -319,21 +319,25 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
 
     def record(drive, beta):
         return {"scene": {"bulldozer": {"drive": drive}},
-                "measured": {"row": {"beta_steady_deg": beta}, "per_cycle": {"cycle": [0], "beta_deg": [beta]}}}
+                "measured": {"row": {"beta_steady_deg": beta, "speed": 1e-6},
+                             "per_cycle": {"cycle": [0], "beta_deg": [beta]}}}
     # a wall-driven run and an unmeasured one in the folder are not the vibrated repose angle
     for name, rec in (("a", record("box", 11.0)), ("b", record("box", 12.0)), ("c", record("wall", 30.0)),
                       ("d", {"scene": {"bulldozer": {"drive": "box"}}})):
         (folder / f"{name}.json").write_text(json.dumps(rec))
-    slopes, source = repose_slopes(study, tmp_path)
-    assert slopes == (11.0, 12.0) and source.endswith("results/pile-shaken")
+    slopes, speeds, source = repose_slopes(study, tmp_path)
+    assert slopes == (11.0, 12.0) and speeds == (1e-6, 1e-6) and source.endswith("results/pile-shaken")
 
     # a start far below the shaken pile differs (Welch's t over both ensembles), one at it does not
     starts = pd.DataFrame({"initial_slope_deg": [0.0] * 3 + [20.0] * 3,
-                           "beta_steady_deg": [6.0, 6.2, 6.4, 11.0, 12.5, 11.2]})
+                           "beta_steady_deg": [6.0, 6.2, 6.4, 11.0, 12.5, 11.2], "speed": [6e-4, 8e-4] * 3})
     m = Measured(starts, {}, {}, "s", "s.toml", "runs/s", [])
-    ctx = Context(starts, starts, starts, starts, {}, {}, {}, slopes, source)
+    ctx = Context(starts, starts, starts, starts, {}, {}, {}, slopes, source, speeds)
     doc = Doc(m, tmp_path, tmp_path)
     sentence = _vibrated_repose(doc, ctx, starts)
+    paragraph = doc.lines[-2]
+    assert "its grains moving 0.001 +/- 0 (n = 2) mm/cycle over the steady window, against 0.7 +/- 0.11 (n = 6)" \
+        in paragraph, paragraph
     assert "vibrated repose angle 11.5 +/- 6.4 (n = 2) deg" in sentence
     assert re.search(r"flat start -5\.3 deg \(Welch t = -[\d.]+, p = [\d.e-]+, 3 and 2 runs: differs\)", sentence)
     assert re.search(r"20 deg start \+0\.1 deg \(Welch t = [\d.]+, p = [\d.]+, 3 and 2 runs: not distinguishable\)",

@@ -55,6 +55,7 @@ class Measured:
     calibration_source: str = ""
     # steady slopes (deg) of the base pile shaken in its box (the vibrated angle of repose), and their folder
     repose_deg: tuple = ()
+    repose_speed_m: tuple = ()   # their convection speeds, m per cycle
     repose_source: str = ""
 
 
@@ -101,13 +102,14 @@ class Context:
     analyses: dict
     repose: tuple = ()       # the vibrated angle of repose, deg, one per shaken-box run
     repose_source: str = ""
+    repose_speed: tuple = ()  # the shaken runs' convection speeds, m per cycle
 
     @classmethod
     def of(cls, m: Measured) -> "Context":
         runs = m.runs
         ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
         return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source),
-                   m.per_cycle, m.analyses, tuple(m.repose_deg), m.repose_source)
+                   m.per_cycle, m.analyses, tuple(m.repose_deg), m.repose_source, tuple(m.repose_speed_m))
 
     @property
     def base(self):
@@ -258,6 +260,15 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
                 + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + "." + vibrated)
 
 
+def _shaken_motion(ctx: Context, starts: pd.DataFrame) -> str:
+    """How much the shaken pile's grains move against the bulldozed pile's, in words."""
+    speed = pd.Series(ctx.repose_speed, dtype=float).dropna()
+    if speed.empty or "speed" not in starts:
+        return ""
+    return (f", its grains moving {_pm(speed * 1e3)} mm/cycle over the steady window, against "
+            f"{_pm(starts['speed'].dropna() * 1e3)} under the wall (every start)")
+
+
 def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
     """Each start's steady slope against the vibrated angle of repose (the steady slopes of the
     same pile shaken in its box by the wall's x(t), `Context.repose`): Welch's t, as both sides are
@@ -283,8 +294,8 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
                    unit="deg", welch_t=float(test.statistic), p_value=float(test.pvalue), n=len(b))
     doc.p(f"The third alternative, the angle of repose under vibration: the same pile, started steep, its "
           f"whole box shaken by the wall's own x(t) with the wall at rest in it (`bulldozer.drive = "
-          f"\"box\"`; results in `{ctx.repose_source}`), relaxes to {_pm(v)} deg. Against it: "
-          + "; ".join(parts) + ".")
+          f"\"box\"`; results in `{ctx.repose_source}`), has a steady slope of {_pm(v)} deg"
+          + _shaken_motion(ctx, starts) + ". Against it: " + "; ".join(parts) + ".")
     return f" Against the vibrated repose angle {_pm(v)} deg: " + "; ".join(parts) + "."
 
 
