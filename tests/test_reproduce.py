@@ -305,34 +305,37 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     import pandas as pd
 
     from analysis.reports.reproduction import Context, Doc, Measured, _vibrated_repose
-    from liggghts_driver.flows.reproduce import repose_slopes
+    from liggghts_driver.flows.reproduce import repose_runs
 
     text = REDUCED.read_text().replace('base = "reduced-base.toml"', f'base = "{REDUCED.parent / "reduced-base.toml"}"')
     (tmp_path / "own.toml").write_text(text.replace('name = "reproduce-reduced"',
                                                     'name = "reproduce-reduced"\nrepose = "pile-shaken"'))
     study = load_study(tmp_path / "own.toml")
-    assert study.repose == "pile-shaken" and repose_slopes(load_study(REDUCED), tmp_path) == ((), (), "")
+    assert study.repose == "pile-shaken" and repose_runs(load_study(REDUCED), tmp_path) == (None, "")
     with pytest.raises(FileNotFoundError, match="pile-shaken.*no measured run with bulldozer.drive = box"):
-        repose_slopes(study, tmp_path)
+        repose_runs(study, tmp_path)
     folder = tmp_path / "results" / "pile-shaken"
     folder.mkdir(parents=True)
 
-    def record(drive, beta):
-        return {"scene": {"bulldozer": {"drive": drive}},
-                "measured": {"row": {"beta_steady_deg": beta, "speed": 1e-6},
+    def record(drive, seed, settled, beta):
+        return {"scene": {"bulldozer": {"drive": drive}, "model": {"seed": seed}},
+                "measured": {"row": {"beta_initial_deg": settled, "beta_steady_deg": beta, "speed": 1e-6},
                              "per_cycle": {"cycle": [0], "beta_deg": [beta]}}}
     # a wall-driven run and an unmeasured one in the folder are not the vibrated repose angle
-    for name, rec in (("a", record("box", 11.0)), ("b", record("box", 12.0)), ("c", record("wall", 30.0)),
-                      ("d", {"scene": {"bulldozer": {"drive": "box"}}})):
+    for name, rec in (("a", record("box", 1, 21.0, 11.0)), ("b", record("box", 2, 19.0, 12.0)),
+                      ("c", record("wall", 3, 25.0, 30.0)), ("d", {"scene": {"bulldozer": {"drive": "box"}}})):
         (folder / f"{name}.json").write_text(json.dumps(rec))
-    slopes, speeds, source = repose_slopes(study, tmp_path)
-    assert slopes == (11.0, 12.0) and speeds == (1e-6, 1e-6) and source.endswith("results/pile-shaken")
+    shaken, source = repose_runs(study, tmp_path)
+    assert shaken["beta_steady_deg"].tolist() == [11.0, 12.0] and shaken["seed"].tolist() == [1, 2]
+    assert shaken["speed"].tolist() == [1e-6, 1e-6] and source.endswith("results/pile-shaken")
 
-    # a start far below the shaken pile differs (Welch's t over both ensembles), one at it does not
-    starts = pd.DataFrame({"initial_slope_deg": [0.0] * 3 + [20.0] * 3,
+    # a start far below the shaken pile differs (Welch's t over both ensembles), one at it does not;
+    # the 20 deg start's seeds 1 and 2 settled as the shaken runs did (the same piles): a paired t
+    starts = pd.DataFrame({"initial_slope_deg": [0.0] * 3 + [20.0] * 3, "seed": [1, 2, 3] * 2,
+                           "beta_initial_deg": [0.1, 0.2, 0.3, 21.0, 19.0, 20.0],
                            "beta_steady_deg": [6.0, 6.2, 6.4, 11.0, 12.5, 11.2], "speed": [6e-4, 8e-4] * 3})
     m = Measured(starts, {}, {}, "s", "s.toml", "runs/s", [])
-    ctx = Context(starts, starts, starts, starts, {}, {}, {}, slopes, source, speeds)
+    ctx = Context(starts, starts, starts, starts, {}, {}, {}, shaken, source)
     doc = Doc(m, tmp_path, tmp_path)
     sentence = _vibrated_repose(doc, ctx, starts)
     paragraph = doc.lines[-2]
@@ -340,10 +343,14 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
         in paragraph, paragraph
     assert "vibrated repose angle 11.5 +/- 6.4 (n = 2) deg" in sentence
     assert re.search(r"flat start -5\.3 deg \(Welch t = -[\d.]+, p = [\d.e-]+, 3 and 2 runs: differs\)", sentence)
-    assert re.search(r"20 deg start \+0\.1 deg \(Welch t = [\d.]+, p = [\d.]+, 3 and 2 runs: not distinguishable\)",
-                     sentence)
+    assert "flat start" in sentence and "settled piles" not in sentence.split("20 deg start")[0]
+    # pairs (11.0 - 11.0, 12.5 - 12.0): 0.25 +/- 3.2 deg, t = 1.00
+    assert re.search(r"20 deg start \+0\.1 deg \(Welch t = [\d.]+, p = [\d.]+, 3 and 2 runs: not distinguishable; "
+                     r"the same 2 settled piles, paired: 0\.25 \+/- 3\.2 \(n = 2\) deg, t = 1\.00, p = 0\.5: "
+                     r"not distinguishable\)", sentence), sentence
     keys = {n["key"]: n for n in doc.numbers}
     assert keys["base.vibrated_repose_deg"]["n"] == 2
     assert keys["base.beta_steady_minus_vibrated_repose_deg.start_0"]["p_value"] < 0.05
+    assert keys["base.beta_steady_minus_vibrated_repose_deg.start_20"]["paired_difference_deg"] == [0.0, 0.5]
     assert _vibrated_repose(Doc(m, tmp_path, tmp_path), Context(starts, starts, starts, starts, {}, {}, {}),
                             starts) == ""

@@ -53,9 +53,9 @@ class Measured:
     # phi (deg) of each seed of a calibration of the base pile apart from the runs, and its folder
     calibration_phi_deg: tuple = ()
     calibration_source: str = ""
-    # steady slopes (deg) of the base pile shaken in its box (the vibrated angle of repose), and their folder
-    repose_deg: tuple = ()
-    repose_speed_m: tuple = ()   # their convection speeds, m per cycle
+    # the base pile shaken in its box (the vibrated angle of repose), one row a run: seed,
+    # beta_initial_deg, beta_steady_deg, speed (m per cycle); and their folder
+    repose: pd.DataFrame | None = None
     repose_source: str = ""
 
 
@@ -100,16 +100,15 @@ class Context:
     materials: dict          # material (the runs' `material` value) -> calibration and theory
     per_cycle: dict
     analyses: dict
-    repose: tuple = ()       # the vibrated angle of repose, deg, one per shaken-box run
+    repose: pd.DataFrame | None = None   # `Measured.repose`
     repose_source: str = ""
-    repose_speed: tuple = ()  # the shaken runs' convection speeds, m per cycle
 
     @classmethod
     def of(cls, m: Measured) -> "Context":
         runs = m.runs
         ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
         return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source),
-                   m.per_cycle, m.analyses, tuple(m.repose_deg), m.repose_source, tuple(m.repose_speed_m))
+                   m.per_cycle, m.analyses, m.repose, m.repose_source)
 
     @property
     def base(self):
@@ -262,22 +261,34 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
 
 def _shaken_motion(ctx: Context, starts: pd.DataFrame) -> str:
     """How much the shaken pile's grains move against the bulldozed pile's, in words."""
-    speed = pd.Series(ctx.repose_speed, dtype=float).dropna()
+    speed = ctx.repose["speed"].dropna()
     if speed.empty or "speed" not in starts:
         return ""
     return (f", its grains moving {_pm(speed * 1e3)} mm/cycle over the steady window, against "
             f"{_pm(starts['speed'].dropna() * 1e3)} under the wall (every start)")
 
 
+def _same_piles(g: pd.DataFrame, shaken: pd.DataFrame) -> pd.DataFrame | None:
+    """The start's runs and the shaken runs side by side by seed (columns `wall`, `shaken`: steady
+    slopes), where every shaken run has a run of this start with its seed that settled to its
+    slope (to 0.01 deg: the same settled pile); None otherwise."""
+    pairs = g[["seed", "beta_initial_deg", "beta_steady_deg"]].merge(shaken, on="seed", suffixes=("", "_shaken"))
+    if len(pairs) != len(shaken) or len(pairs) < 2 or \
+            not np.allclose(pairs["beta_initial_deg"], pairs["beta_initial_deg_shaken"], atol=0.01):
+        return None
+    return pd.DataFrame({"wall": pairs["beta_steady_deg"], "shaken": pairs["beta_steady_deg_shaken"]})
+
+
 def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
     """Each start's steady slope against the vibrated angle of repose (the steady slopes of the
     same pile shaken in its box by the wall's x(t), `Context.repose`): Welch's t, as both sides are
-    ensembles of seeds. Returns the finding's sentence ("" without such runs)."""
-    if not ctx.repose:
+    ensembles of seeds, and a paired t where the shaken runs start from the very piles of a start
+    (same seeds, same settled slope). Returns the finding's sentence ("" without such runs)."""
+    if ctx.repose is None or ctx.repose.empty:
         doc.p("The angle of repose of the pile under vibration is not measured for this study (no `repose` "
               "results named in its study file).")
         return ""
-    v = pd.Series(ctx.repose, dtype=float)
+    v = ctx.repose["beta_steady_deg"]
     doc.number("base.vibrated_repose_deg", v, "deg", note=f"the pile shaken in its box; {ctx.repose_source}")
     parts = []
     for slope, g in starts.groupby("initial_slope_deg"):
@@ -288,10 +299,20 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
             continue
         test = stats.ttest_ind(b, v, equal_var=False)
         verdict = "differs" if test.pvalue < 0.05 else "not distinguishable"
-        parts.append(f"{label} start {b.mean() - v.mean():+.1f} deg (Welch t = {test.statistic:.2f}, "
-                     f"p = {test.pvalue:.2g}, {len(b)} and {len(v)} runs: {verdict})")
+        text = (f"{label} start {b.mean() - v.mean():+.1f} deg (Welch t = {test.statistic:.2f}, "
+                f"p = {test.pvalue:.2g}, {len(b)} and {len(v)} runs: {verdict}")
+        extra = {}
+        pairs = _same_piles(g, ctx.repose)
+        if pairs is not None:
+            paired = stats.ttest_rel(pairs["wall"], pairs["shaken"])
+            d = pairs["wall"] - pairs["shaken"]
+            text += (f"; the same {len(d)} settled piles, paired: {_pm(d)} deg, t = {paired.statistic:.2f}, "
+                     f"p = {paired.pvalue:.2g}: {'differs' if paired.pvalue < 0.05 else 'not distinguishable'}")
+            extra = {"paired_difference_deg": d.tolist(), "paired_t": float(paired.statistic),
+                     "paired_p_value": float(paired.pvalue)}
+        parts.append(text + ")")
         doc.number(f"base.beta_steady_minus_vibrated_repose_deg.start_{slope:g}", value=float(b.mean() - v.mean()),
-                   unit="deg", welch_t=float(test.statistic), p_value=float(test.pvalue), n=len(b))
+                   unit="deg", welch_t=float(test.statistic), p_value=float(test.pvalue), n=len(b), **extra)
     doc.p(f"The third alternative, the angle of repose under vibration: the same pile, started steep, its "
           f"whole box shaken by the wall's own x(t) with the wall at rest in it (`bulldozer.drive = "
           f"\"box\"`; results in `{ctx.repose_source}`), has a steady slope of {_pm(v)} deg"

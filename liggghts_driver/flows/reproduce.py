@@ -137,35 +137,11 @@ def collect(study: Study, root=DEFAULT_ROOT):
             projections[f"The `{scale}` study (`{_display(path)}`)"] = (
                 len(other), float(other["particle_steps_estimate"].sum()))
     phi, source = calibration_phi(study, root)
-    repose, repose_speed, repose_source = repose_slopes(study, root)
+    repose, repose_source = repose_runs(study, root)
     return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
                     _display(study.directory(root)), missing, projections,
                     results=_display(results_dir(study, root)), calibration_phi_deg=phi,
-                    calibration_source=source, repose_deg=repose, repose_speed_m=repose_speed,
-                    repose_source=repose_source)
-
-
-def repose_slopes(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...], tuple[float, ...], str]:
-    """The steady slope (deg) and convection speed (m per cycle) of each measured run of the
-    study's shaken-box study (`repose` in the study file: `<root>/results/<name>/*.json`, records
-    measured by `embankment reproduce` of that study), and where they were read from; (), () and
-    "" for a study without one."""
-    if study.repose is None:
-        return (), (), ""
-    folder = Path(root) / RESULTS_DIR / study.repose
-    slopes, speeds = [], []
-    for path in sorted(folder.glob("*.json")):
-        rec = json.loads(path.read_text())
-        if rec.get("scene", {}).get("bulldozer", {}).get("drive") != "box" or "measured" not in rec:
-            continue
-        row, _, _ = from_record(rec["measured"])
-        if np.isfinite(row.get("beta_steady_deg", np.nan)):
-            slopes.append(float(row["beta_steady_deg"]))
-            speeds.append(float(row.get("speed", np.nan)))
-    if not slopes:
-        raise FileNotFoundError(f"study {study.name}: repose = {study.repose!r} names {folder}, which holds no "
-                                "measured run with bulldozer.drive = box (embankment reproduce --study ... of it)")
-    return tuple(slopes), tuple(speeds), _display(folder)
+                    calibration_source=source, repose=repose, repose_source=repose_source)
 
 
 def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...], str]:
@@ -182,6 +158,32 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...],
     phi = tuple(float(r["phi_from_ratio_deg"]) for f in files for r in json.loads(f.read_text())["runs"]
                 if r.get("phi_from_ratio_deg") is not None)
     return phi, _display(folder)
+
+
+REPOSE_COLUMNS = ("seed", "beta_initial_deg", "beta_steady_deg", "speed")
+
+
+def repose_runs(study: Study, root=DEFAULT_ROOT) -> tuple[pd.DataFrame | None, str]:
+    """The measured runs of the study's shaken-box study (`repose` in the study file:
+    `<root>/results/<name>/*.json`, records measured by `embankment reproduce` of that study), one
+    row each: seed, slope after settling and steady slope (deg), convection speed (m per cycle);
+    and where they were read from. (None, "") for a study without one."""
+    if study.repose is None:
+        return None, ""
+    folder = Path(root) / RESULTS_DIR / study.repose
+    rows = []
+    for path in sorted(folder.glob("*.json")):
+        rec = json.loads(path.read_text())
+        if rec.get("scene", {}).get("bulldozer", {}).get("drive") != "box" or "measured" not in rec:
+            continue
+        row, _, _ = from_record(rec["measured"])
+        if np.isfinite(row.get("beta_steady_deg", np.nan)):
+            rows.append({"seed": rec["scene"].get("model", {}).get("seed"),
+                         **{k: float(row.get(k, np.nan)) for k in REPOSE_COLUMNS[1:]}})
+    if not rows:
+        raise FileNotFoundError(f"study {study.name}: repose = {study.repose!r} names {folder}, which holds no "
+                                "measured run with bulldozer.drive = box (embankment reproduce --study ... of it)")
+    return pd.DataFrame(rows, columns=list(REPOSE_COLUMNS)), _display(folder)
 
 
 def _display(path: Path) -> str:
