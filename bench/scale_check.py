@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 
 import pandas as pd
+from scipy import stats
 
 from analysis.io.atomic import write_text_atomic
 from analysis.physics.statistics import t_interval
@@ -44,9 +45,16 @@ def rows_of(study_name: str) -> pd.DataFrame:
     for run_id, rec in records.items():
         if run_id not in chosen or "measured" not in rec:
             continue
-        row, _, _ = from_record(rec["measured"])
-        rows.append({"run_id": run_id, "grains": rec.get("grains"), "core_s": core_s_all_attempts(rec), **row})
+        row, per_cycle, _ = from_record(rec["measured"])
+        rows.append({"run_id": run_id, "grains": rec.get("grains"), "core_s": core_s_all_attempts(rec),
+                     "beta_drift_deg_per_cycle": _drift(per_cycle["beta_deg"], row["steady_from_cycle"]), **row})
     return pd.DataFrame(rows)
+
+
+def _drift(beta: pd.Series, steady_from: float) -> float:
+    """Least-squares slope of beta (deg) per cycle over the steady window."""
+    w = beta[beta.index >= steady_from].dropna()
+    return float(stats.linregress(w.index.to_numpy(float), w.to_numpy(float)).slope) if len(w) >= 3 else math.nan
 
 
 def compare(small: pd.DataFrame, large: pd.DataFrame) -> list[dict]:
@@ -77,7 +85,11 @@ def markdown(entries: list[dict], small: pd.DataFrame, large: pd.DataFrame) -> s
         lines.append(f"| {e['observable']} | {e['unit']} | {small_txt} | "
                      f"{', '.join(fmt(v) for v in e['large_values']) or 'n/a'} | "
                      f"{', '.join(f'{d:+.1f}' for d in e['large_minus_small_in_sd']) or 'n/a'} |")
-    cost = (f"Small pile: {len(small)} runs, {int(small['grains'].median()) if len(small) else 0} grains, "
+    drift = ("The slope's drift over the steady window (least squares, deg/cycle): small pile "
+             + ", ".join(f"{v:+.3f}" for v in small["beta_drift_deg_per_cycle"]) + "; paper size "
+             + ", ".join(f"{v:+.3f}" for v in large["beta_drift_deg_per_cycle"])
+             + " (a run bound to fewer cycles than its until_steady check needs may still be rising).\n\n")
+    cost = drift + (f"Small pile: {len(small)} runs, {int(small['grains'].median()) if len(small) else 0} grains, "
             f"median {small['core_s'].median():.0f} core-s per run; paper size: "
             + ", ".join(f"{int(r.grains)} grains, {r.core_s:.0f} core-s ({r.n_cycles:.0f} cycles)" for r in large.itertuples()))
     return "\n".join(lines) + "\n\n" + cost + "\n"
@@ -96,7 +108,8 @@ def main() -> None:
                 "Written by `.venv/bin/python bench/scale_check.py --write` from the result files of the studies "
                 "`campaign` (`runs/results/campaign/`) and `campaign-scale` (`runs/results/campaign-scale/`): "
                 "the same grains, contact model and numerics (2% overlap budget: the stiffness follows "
-                "each pile's depth), stroke 20 mm, flat start, no lid, until steady over 20 cycles. "
+                "each pile's depth), stroke 20 mm, flat start, no lid, until steady over 20 cycles (the "
+                "paper-size run bound to 21 cycles, one check: `campaign-scale.toml`). "
                 "Lengths are in mm: the paper-size pile is 2.3 times deeper, so at the same stroke "
                 "x0/h0 is 0.087 against 0.2.\n\n")
         write_text_atomic(DOC, head + text)
