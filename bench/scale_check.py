@@ -16,12 +16,11 @@ import math
 from pathlib import Path
 
 import pandas as pd
-from scipy import stats
 
 from analysis.io.atomic import write_text_atomic
 from analysis.physics.statistics import t_interval
 from analysis.reports.records import from_record
-from analysis.reports.reproduction import OBSERVABLES
+from analysis.reports.reproduction import OBSERVABLES, slope_drift
 from liggghts_driver.flows.reproduce import roles
 from liggghts_driver.study import load_study, study_records
 from liggghts_driver.study.results import core_s_all_attempts
@@ -41,20 +40,14 @@ def rows_of(study_name: str) -> pd.DataFrame:
     table = roles(study)
     chosen = set(table.loc[table["sweep"] & (table["amplitude_m"] == STROKE_M), "run_id"])
     records, _ = study_records(study)
-    rows = []
+    rows, per_cycle = [], {}
     for run_id, rec in records.items():
         if run_id not in chosen or "measured" not in rec:
             continue
-        row, per_cycle, _ = from_record(rec["measured"])
-        rows.append({"run_id": run_id, "grains": rec.get("grains"), "core_s": core_s_all_attempts(rec),
-                     "beta_drift_deg_per_cycle": _drift(per_cycle["beta_deg"], row["steady_from_cycle"]), **row})
-    return pd.DataFrame(rows)
-
-
-def _drift(beta: pd.Series, steady_from: float) -> float:
-    """Least-squares slope of beta (deg) per cycle over the steady window."""
-    w = beta[beta.index >= steady_from].dropna()
-    return float(stats.linregress(w.index.to_numpy(float), w.to_numpy(float)).slope) if len(w) >= 3 else math.nan
+        row, per_cycle[run_id], _ = from_record(rec["measured"])
+        rows.append({"run_id": run_id, "grains": rec.get("grains"), "core_s": core_s_all_attempts(rec), **row})
+    table = pd.DataFrame(rows)
+    return table.assign(beta_drift_deg_per_cycle=slope_drift(per_cycle, table))
 
 
 def compare(small: pd.DataFrame, large: pd.DataFrame) -> list[dict]:

@@ -47,7 +47,7 @@ def _tan(deg: float) -> float:
     return math.tan(math.radians(deg))
 
 
-def motion_command(scene: Scene) -> str:
+def motion_command(scene: Scene, d: Derived | None = None) -> str:
     """The move/mesh fix: x(t) = x0 (1 - cos wt) / 2 for cosine, or a constant-speed triangle.
 
     viblin moves by sum_k C_k [cos(k w t + p_k) - cos(p_k)]; at t = T/2 every odd term
@@ -56,7 +56,7 @@ def motion_command(scene: Scene) -> str:
     """
     b = scene.bulldozer
     if b.drive == "box":
-        return shake_command(scene)
+        return shake_command(scene, d or derive(scene))
     ks, cs = _harmonics(scene)
     amps = " ".join(f"{c:.12g}" for c in cs)
     phases = " ".join("0" for _ in ks)
@@ -65,15 +65,14 @@ def motion_command(scene: Scene) -> str:
             f"amplitude {amps} phase {phases} period {periods}")
 
 
-def shake_command(scene: Scene) -> str:
+def shake_command(scene: Scene, d: Derived) -> str:
     """drive = box: the box moves by x(t) = x0 (1 - cos wt) / 2 and the grains are followed in its
     frame, where every grain feels the inertial acceleration -x''(t) = -(x0/2) w^2 cos(wt) along x
     (a second gravity, evaluated every step from t = step * dt: continuous across a restart, whose
     step it keeps). The wall's mesh stays at rest."""
     b = scene.bulldozer
     w = 2 * math.pi / b.period_s
-    dt = derive(scene).timestep_s
-    return (f"variable        shake equal {-b.amplitude_m / 2 * w**2:.12g}*cos({w:.12g}*step*{dt:.17g})     "
+    return (f"variable        shake equal {-b.amplitude_m / 2 * w**2:.12g}*cos({w:.12g}*step*{d.timestep_s:.17g})     "
             "# the box's inertial acceleration along x (m/s^2)\n"
             "fix shake       all gravity v_shake vector 1.0 0.0 0.0     # the box is shaken; the wall is at rest in it")
 
@@ -165,7 +164,7 @@ def context(scene: Scene, d: Derived | None = None, packing: bool = False, resum
         "restitution": _pair_matrix({}, mat.restitution, n_types), "friction": friction, "rolling": rolling,
         "thermo_every": thermo,
         "sin_slope": math.sin(math.radians(scene.geometry.initial_slope_deg)),
-        "cos_slope": math.cos(math.radians(scene.geometry.initial_slope_deg)), "motion": motion_command(scene),
+        "cos_slope": math.cos(math.radians(scene.geometry.initial_slope_deg)), "motion": motion_command(scene, d),
         "packing": packing, "packing_file": PACKING_FILE, "settled_file": SETTLED_FILE,
         "fill_file": FILL_FILE, "fill_count": d.fill_count, "floor_file": FLOOR_FILE, "face_file": FACE_FILE,
         "face_motion": (face_motion(scene, d) if scene.bulldozer.drive == "wall" else ("0.0", "0.0"))
