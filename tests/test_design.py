@@ -52,3 +52,40 @@ def test_bad_spreads_are_refused_by_name():
         runs_for_difference(0, 1)
     with pytest.raises(InvalidParameter, match="two distinct values"):
         exponent_power(0.3, [0.01, 0.01], 3, 1.0)
+
+
+def test_runs_against_a_theory_without_uncertainty_are_the_one_sample_t_tests():
+    from analysis.physics.design import runs_against_theory
+
+    assert runs_against_theory(2.0, 0.0, 2.0) == runs_for_difference(2.0, 2.0) == 10
+    assert runs_for_difference(1.0, 10.0, two_sample=True) == 2   # the root below 2: two runs, not an error
+
+
+def test_a_theorys_own_uncertainty_costs_runs_and_beyond_a_point_no_number_of_runs_resolves():
+    from analysis.physics.design import runs_against_theory
+
+    assert runs_against_theory(2.0, 0.5, 2.0) > runs_against_theory(2.0, 0.0, 2.0)
+    # 2.8 theory SDs (1.96 + 0.84) is the most a perfectly known mean can be from the theory and
+    # still be found at 80% power: a difference of 2 deg at a theory SD of 0.8 never is
+    assert runs_against_theory(2.0, 0.8, 2.0) is None
+    assert runs_against_theory(0.84, 0.82, 2.0) is None and runs_against_theory(0.84, 0.4, 2.0) == 6
+
+
+def test_the_runs_against_a_theory_reach_the_power_they_promise_in_a_simulation():
+    from analysis.physics.design import runs_against_theory
+
+    rng = np.random.default_rng(11)
+    sd, theory_sd, delta = 1.0, 0.3, 1.5
+    n = runs_against_theory(sd, theory_sd, delta)
+
+    def power(k, trials=3000):
+        # the truth is delta above the theory's central value; the theory itself is off by its SD
+        hits = 0
+        for _ in range(trials):
+            x = rng.normal(delta, sd, k)
+            se = x.std(ddof=1) / np.sqrt(k)
+            theory = rng.normal(0.0, theory_sd)
+            t = abs(x.mean() - theory) / np.hypot(se, theory_sd)
+            hits += t > stats.t.ppf(0.975, k - 1)
+        return hits / trials
+    assert power(n) >= 0.75 and power(n - 1) < power(n)

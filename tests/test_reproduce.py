@@ -154,6 +154,11 @@ def test_a_reduced_reproduction_runs_end_to_end_and_writes_its_report(tmp_path):
     assert phi_entry["n"] == 2 and phi_entry["mean"] == pytest.approx(phi, abs=0.05)
     assert phi_entry["ci95_half_width"] > 0
     assert numbers["sweep.speed_exponent"]["dof"] >= 1 and summary["runs_measured"] == 10
+    # each question the runs bear on has its answer, before the summary, with its status
+    answers = text[text.index("## The answers"):text.index("## Summary")]
+    assert [a["question"][:2] for a in summary["answers"]] == ["1.", "2.", "3.", "4.", "5."]
+    for a in summary["answers"]:
+        assert f"| {a['question']} | " in answers and a["test"] and (a["settled"] or a["closes"])
 
     # without the run folders, a second call runs nothing and rewrites the same report, figures
     # included, from the result files alone
@@ -337,7 +342,8 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     m = Measured(starts, {}, {}, "s", "s.toml", "runs/s", [])
     ctx = Context(starts, starts, starts, starts, {}, {}, {}, shaken, source)
     doc = Doc(m, tmp_path, tmp_path)
-    sentence = _vibrated_repose(doc, ctx, starts)
+    tests = []
+    sentence = _vibrated_repose(doc, ctx, starts, tests)
     paragraph = doc.lines[-2]
     assert "its grains moving 0.001 +/- 0 (n = 2) mm/cycle over the steady window, against 0.7 +/- 0.11 (n = 6)" \
         in paragraph, paragraph
@@ -352,5 +358,8 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     assert keys["base.vibrated_repose_deg"]["n"] == 2
     assert keys["base.beta_steady_minus_vibrated_repose_deg.start_0"]["p_value"] < 0.05
     assert keys["base.beta_steady_minus_vibrated_repose_deg.start_20"]["paired_difference_deg"] == [0.0, 0.5]
+    # each start's test for the answers: Welch's p for the flat start, the paired p for the 20 deg one
+    assert [t["start"] for t in tests] == [0.0, 20.0] and tests[0]["p"] < 0.05
+    assert tests[1]["paired"] and tests[1]["p"] == pytest.approx(0.5, abs=0.01)
     assert _vibrated_repose(Doc(m, tmp_path, tmp_path), Context(starts, starts, starts, starts, {}, {}, {}),
-                            starts) == ""
+                            starts, []) == ""

@@ -146,8 +146,9 @@ def test_a_bad_combination_is_reported_with_its_id_overrides_and_rule_before_any
     ('base = "tiny.toml"\n[cluster]\nwalltime = "2 hours"\n', "cluster.walltime"),
     ('base = "tiny.toml"\ngrids = {}\n', "grids"),
     ('base = "tiny.toml"\n[grid]\n"bulldozer.amplitud_m" = [0.003]\n', "[bulldozer] amplitud_m"),
+    ('base = "tiny.toml"\nreport = "docs/out.txt"\n', "report"),
 ], ids=["grid-not-a-list", "key-in-grid-and-runs", "missing-base", "cluster-kind", "walltime", "unknown-table",
-        "unknown-scene-key"])
+        "unknown-scene-key", "report-not-markdown"])
 def test_study_file_mistakes_are_named(study_dir, text, key):
     (study_dir / "s.toml").write_text(text)
     with pytest.raises(StudyError) as err:

@@ -35,6 +35,8 @@ def runs_for_difference(sd: float, delta: float, *, two_sample: bool = False, al
     _positive("delta", delta)
     effect = abs(delta) / sd
     solver = TTestIndPower() if two_sample else TTestPower()
+    if solver.power(effect, 2, alpha, alternative="two-sided") >= power:
+        return 2   # the root lies below 2, where the solver does not look
     n = solver.solve_power(effect_size=effect, alpha=alpha, power=power, alternative="two-sided")
     return max(2, math.ceil(float(np.squeeze(n)) - 1e-9))
 
@@ -82,3 +84,38 @@ def pooled_sd(groups) -> tuple[float, int]:
     if dof == 0:
         return float("nan"), 0
     return math.sqrt(ss / dof), dof
+
+
+def runs_against_theory(sd: float, theory_sd: float, delta: float, *, alpha: float = 0.05,
+                        power: float = 0.8) -> int | None:
+    """Runs for the test of `analysis.physics.statistics.compare_to_theory` (an ensemble mean
+    against a theory value of standard uncertainty `theory_sd`, t with n - 1 dof) to detect a
+    difference `delta` with probability `power`: the fewest n >= 2 whose noncentral t, of
+    noncentrality delta / sqrt(sd^2 / n + theory_sd^2), reaches it. None when no n does: the
+    theory's own uncertainty alone keeps the power below `power` (it must shrink first)."""
+    _positive("sd", sd)
+    _positive("delta", delta)
+    if not (np.isfinite(theory_sd) and theory_sd >= 0):
+        raise InvalidParameter("theory_sd", theory_sd, "must be a finite number >= 0")
+    z = stats.norm.ppf(1 - alpha / 2)
+    limit = abs(delta) / theory_sd if theory_sd > 0 else math.inf
+    if stats.norm.sf(z - limit) + stats.norm.cdf(-z - limit) < power:
+        return None
+    def reaches(n):
+        dof = n - 1
+        nc = abs(delta) / math.sqrt(sd ** 2 / n + theory_sd ** 2)
+        crit = stats.t.ppf(1 - alpha / 2, dof)
+        return stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc) >= power
+
+    hi = 2   # the power grows with n: double until it reaches, then bisect
+    while not reaches(hi):
+        if hi >= MAX_RUNS:
+            return None
+        hi = min(2 * hi, MAX_RUNS)
+    lo = max(2, hi // 2)
+    if reaches(lo):
+        return lo
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if reaches(mid) else (mid, hi)
+    return hi

@@ -23,10 +23,13 @@ from analysis.io.atomic import atomic_path, write_text_atomic
 from analysis.io.store import jsonable
 from analysis.views import reproduction as rf
 from analysis.views.figures import push_pull_figure, tracks_figure
+from analysis.reports.answers import (HEADER as ANSWER_HEADER, Answer, close_against_theory, close_difference,
+                                      close_exponent)
 from analysis.reports.measurements import local_exponents, passive_curve, power_law
 from analysis.errors import InvalidParameter
 from analysis.physics.calibration import cyclic_uncertainty
 from analysis.physics.coulomb import predict
+from analysis.physics.design import runs_for_difference
 from analysis.physics.statistics import compare_to_theory, t_interval
 
 FIGURES = ("starts.png", "hardening.png", "speed_maps.png", "tracks.png", "push_pull.png",
@@ -222,12 +225,16 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
     doc.p(f"Coulomb's cyclic slope for the calibrated phi = {ctx.base['phi']:.1f} deg, phi_w = "
           f"{ctx.base['phi_w']:g} deg is beta_cyclic = {beta_c:.1f} deg, where the push and pull "
           f"fail on the same plane, alpha_cyclic = {t['alpha_cyclic_deg']:.1f} deg.")
-    parts = []
+    parts, tests = [], []
+    sd = ctx.base["beta_cyclic_sd"]
+    phi, phi_se = ctx.base["phi"], ctx.base["phi_err"]
     for slope, g in starts.groupby("initial_slope_deg"):
         v = g["beta_steady_deg"].dropna()
         parts.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start: {_pm(v)} deg "
-                     f"({_against(v, beta_c, ctx.base['beta_cyclic_sd'])})")
-    sd = ctx.base["beta_cyclic_sd"]
+                     f"({_against(v, beta_c, sd)})")
+        for name, target, target_sd in ((f"beta_cyclic ({beta_c:.1f} deg)", beta_c, sd),
+                                        (f"phi ({phi:.1f} deg)", phi, phi_se)):
+            tests.append(_theory_test(name, slope, v, target, target_sd))
     doc.number("base.beta_cyclic_deg", value=beta_c, sd=sd, unit="deg", note="Coulomb, at the calibrated phi")
     for slope, g in starts.groupby("initial_slope_deg"):
         v = g["beta_steady_deg"].dropna()
@@ -242,7 +249,6 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
           f"{_phi_w_sensitivity(ctx.base):.1f} deg (docs/calibration.md: the joint fit does not pin "
           "phi_w down), so a slope that differs from beta_cyclic here may still agree with it at "
           "another phi_w.")
-    phi, phi_se = ctx.base["phi"], ctx.base["phi_err"]
     repose = []
     for slope, g in starts.groupby("initial_slope_deg"):
         v = g["beta_steady_deg"].dropna()
@@ -254,7 +260,8 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
     doc.p(f"The other alternative, the angle of repose: in Coulomb's reading the steepest stable slope "
           f"is phi itself (the paper's condition beta < phi), here {phi:.1f} deg (standard error "
           f"{phi_se:.1f}): " + "; ".join(repose) + ".")
-    vibrated = _vibrated_repose(doc, ctx, starts)
+    vibrated = _vibrated_repose(doc, ctx, starts, tests)
+    _slope_answer(doc, ctx, starts, tests)
     doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts)
                 + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + "." + vibrated)
 
@@ -279,11 +286,24 @@ def _same_piles(g: pd.DataFrame, shaken: pd.DataFrame) -> pd.DataFrame | None:
     return pd.DataFrame({"wall": pairs["beta_steady_deg"], "shaken": pairs["beta_steady_deg_shaken"]})
 
 
-def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
+def _theory_test(name: str, slope: float, values, target: float, target_sd: float) -> dict:
+    """A start's steady slopes against one alternative of question 1 that is a theory value: the
+    difference and the p of `compare_to_theory` (NaN where it cannot be made)."""
+    v = pd.Series(values, dtype=float).dropna()
+    diff, p = float(v.mean() - target) if len(v) else float("nan"), float("nan")
+    if len(v) >= 2 and np.isfinite(target_sd):
+        c = compare_to_theory(v, target, target_sd)
+        diff, p = c.difference, c.p_value
+    return {"alternative": name, "start": slope, "values": v, "difference": diff, "p": p,
+            "theory_sd": target_sd}
+
+
+def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -> str:
     """Each start's steady slope against the vibrated angle of repose (the steady slopes of the
     same pile shaken in its box by the wall's x(t), `Context.repose`): Welch's t, as both sides are
     ensembles of seeds, and a paired t where the shaken runs start from the very piles of a start
-    (same seeds, same settled slope). Returns the finding's sentence ("" without such runs)."""
+    (same seeds, same settled slope); each start's test is appended to `tests` (the paired p where
+    there is one). Returns the finding's sentence ("" without such runs)."""
     if ctx.repose is None or ctx.repose.empty:
         doc.p("The angle of repose of the pile under vibration is not measured for this study (no `repose` "
               "results named in its study file).")
@@ -294,8 +314,11 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
     for slope, g in starts.groupby("initial_slope_deg"):
         b = g["beta_steady_deg"].dropna()
         label = "flat" if slope == 0 else f"{slope:g} deg"
+        name = f"the vibrated repose angle ({v.mean():.1f} deg)"
         if len(b) < 2 or len(v) < 2:
             parts.append(f"{label} start {b.mean() - v.mean():+.1f} deg (n = {len(b)} and {len(v)}: not settled)")
+            tests.append({"alternative": name, "start": slope, "values": b, "difference": float(b.mean() - v.mean()),
+                          "p": float("nan"), "shaken": v})
             continue
         test = stats.ttest_ind(b, v, equal_var=False)
         verdict = "differs" if test.pvalue < 0.05 else "not distinguishable"
@@ -310,6 +333,9 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
                      f"p = {paired.pvalue:.2g}: {'differs' if paired.pvalue < 0.05 else 'not distinguishable'}")
             extra = {"paired_difference_deg": d.tolist(), "paired_t": float(paired.statistic),
                      "paired_p_value": float(paired.pvalue)}
+        tests.append({"alternative": name, "start": slope, "values": b, "difference": float(b.mean() - v.mean()),
+                      "p": float(paired.pvalue) if pairs is not None else float(test.pvalue), "shaken": v,
+                      "paired": pairs is not None})
         parts.append(text + ")")
         doc.number(f"base.beta_steady_minus_vibrated_repose_deg.start_{slope:g}", value=float(b.mean() - v.mean()),
                    unit="deg", welch_t=float(test.statistic), p_value=float(test.pvalue), n=len(b), **extra)
@@ -318,6 +344,55 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> str:
           f"\"box\"`; results in `{ctx.repose_source}`), has a steady slope of {_pm(v)} deg"
           + _shaken_motion(ctx, starts) + ". Against it: " + "; ".join(parts) + ".")
     return f" Against the vibrated repose angle {_pm(v)} deg: " + "; ".join(parts) + "."
+
+
+def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -> None:
+    """Question 1's row of the answers: for each alternative, the starts whose steady slope differs
+    from it (p < 0.05); settled when one alternative holds for every start and every other one
+    fails for every start, or every alternative fails. Open alternatives get the runs per start
+    that would resolve the smallest difference still open."""
+    table = pd.DataFrame(tests)
+    if table.empty:
+        return
+    core = float(_core_s(starts).median())
+    verdicts, holds, fails, closes = [], [], [], []
+    for name, g in table.groupby("alternative", sort=False):
+        differ = g[g["p"] < 0.05]
+        open_ = g[~(g["p"] < 0.05)]
+        verdicts.append(f"{name}: {len(differ)} of {len(g)} starts differ")
+        if differ.empty and g["p"].notna().all():
+            holds.append(name)
+        elif open_.empty:
+            fails.append(name)
+        if open_.empty:
+            continue
+        delta = float(open_["difference"].abs().min())
+        groups = list(open_["values"])
+        if "shaken" in g and g["shaken"].notna().any():
+            how = close_difference(groups + [open_["shaken"].iloc[0]], delta, core, ensembles=len(open_) + 1)
+        else:
+            how = close_against_theory(groups, delta, float(g["theory_sd"].iloc[0]), core)
+        closes.append(f"{name}: {how}")
+    mean = "; ".join(f"{'flat' if s == 0 else f'{s:g} deg'} start {_pm(g['beta_steady_deg'])} deg"
+                     for s, g in starts.groupby("initial_slope_deg"))
+    n_alt = table["alternative"].nunique()
+    settled = (len(holds) == 1 and len(fails) == n_alt - 1) or len(fails) == n_alt
+    answer = (f"steady slopes {mean}; " + (f"consistent with {holds[0]}, with no other tested" if settled and holds else
+                                           "none of them" if settled else
+                                           "no alternative is singled out") + f" ({'; '.join(verdicts)})")
+    if ctx.repose is None or ctx.repose.empty:
+        settled = False
+        closes.append("the vibrated repose angle: not measured (a study of this pile shaken in its box, "
+                      "`bulldozer.drive = \"box\"`, named by the study file's `repose`)")
+    others = ctx.ref[~ctx.ref["base_material"] & (ctx.ref["initial_slope_deg"] > 0)]
+    if others.empty:
+        closes.append("a second friction regime: no sloped start measured outside the base material (the "
+                      "regime's starts at its own beta_cyclic and steeper, with as many runs per start)")
+    doc.answer(Answer("1. Slope selection: beta_cyclic, the repose angle or the vibrated one?", answer,
+                      "each start's ensemble against beta_cyclic and phi with their uncertainty (t, n - 1 dof), "
+                      "against the shaken pile by Welch's t (paired where they are the same piles); "
+                      f"n = {'/'.join(str(len(g)) for _, g in starts.groupby('initial_slope_deg'))} per start",
+                      settled, "; ".join(closes)))
 
 
 def hardening_section(doc: "Doc", ctx: Context) -> None:
@@ -500,6 +575,9 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
           f"{d_fit['exponent_err']:.2f}, {d_fit['points']} runs; D is the MSD slope of the "
           "displacements about the local mean flow, `analysis.physics.diffusion`). An exponent of 1 means a "
           "Peclet number v D_grain / D independent of the stroke.")
+    pe = (power_law(sweep["amplitude_m"], sweep["peclet_flowing"])
+          if "peclet_flowing" in sweep and sweep["peclet_flowing"].notna().sum() >= 3 else None)
+    _scaling_answers(doc, sweep, fits, d_fit, pe, creeping)
     if creeping:
         answers.append(f"strokes of {', '.join(f'{a * 1e3:g}' for a in creeping)} mm still creep after "
                        f"{int(sweep['n_cycles'].min())} cycles")
@@ -510,6 +588,61 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
                    f"{d_fit['exponent_err']:.2f}; a regression on a measured speed, flattened by that "
                    f"speed's own noise; {_verdict(d_fit['exponent'], d_fit['exponent_err'], (1, 2), d_fit['points'] - 2)})."
                    if np.isfinite(d_fit["exponent_err"]) else "."))
+
+
+def _exponent_decision(fit: dict, targets) -> tuple[str, bool]:
+    """A fitted exponent with its t interval against the alternatives `targets`, in words, and
+    whether it decides between them: exactly one consistent (p >= 0.05), or none."""
+    b, se, dof = fit["exponent"], fit["exponent_err"], fit["points"] - 2
+    if not (np.isfinite(se) and se > 0 and dof >= 1):
+        return f"too few runs for an exponent with an error ({fit['points']} points)", False
+    p = {t: float(2 * stats.t.sf(abs(b - t) / se, dof)) for t in targets}
+    alive = [t for t in targets if p[t] >= 0.05]
+    text = (f"{b:.2f} +/- {stats.t.ppf(0.975, dof) * se:.2f} (95%, {dof} dof): "
+            + (f"{alive[0]:g}, not " + ", ".join(f"{t:g} (p = {p[t]:.2g})" for t in targets if t != alive[0])
+               if len(alive) == 1 else
+               "neither " + " nor ".join(f"{t:g} (p = {p[t]:.2g})" for t in targets) if not alive else
+               "consistent with " + " and ".join(f"{t:g} (p = {p[t]:.2g})" for t in targets)))
+    return text, len(alive) <= 1
+
+
+def _scaling_answers(doc: "Doc", sweep: pd.DataFrame, fits: dict, d_fit: dict, pe_fit: dict | None,
+                     creeping: list) -> None:
+    """Questions 2 and 3's rows of the answers: the exponents over the sweep against the paper's
+    alternatives, and the runs per stroke that would decide what they leave open (the global
+    exponent, and the local ones between the first and the last pair of neighbouring strokes)."""
+    core = float(_core_s(sweep).median())
+    strokes = np.sort(sweep["amplitude_m"].unique())
+    n = "/".join(str(int((sweep["amplitude_m"] == a).sum())) for a in strokes)
+    words, decided, closes = [], [], []
+    for q, name in (("speed", "convection speed"), ("roll_flux", "roll flux")):
+        text, ok = _exponent_decision(fits[q], (1, 2))
+        words.append(f"{name} ~ x0^{text}")
+        decided.append(ok)
+        if not ok:
+            closes.append(f"{name}, over all strokes: {close_exponent(sweep['amplitude_m'], sweep[q], core)}")
+    pairs = [(strokes[0], strokes[1])] + ([(strokes[-2], strokes[-1])] if len(strokes) > 2 else [])
+    for lo, hi in pairs:
+        pair = sweep[sweep["amplitude_m"].isin((lo, hi))]
+        closes.append(f"the local exponent of the speed between {lo * 1e3:g} and {hi * 1e3:g} mm: "
+                      + close_exponent(pair["amplitude_m"], pair["speed"], core))
+    if creeping:
+        words.append(f"strokes of {', '.join(f'{a * 1e3:g}' for a in creeping)} mm still creep")
+    doc.answer(Answer("2. Convection against stroke: exponent 2 (small strokes) or 1?", "; ".join(words),
+                      f"t on the slope of a least-squares line through log x0, log y, one point a run; n = {n} "
+                      f"runs at {', '.join(f'{a * 1e3:g}' for a in strokes)} mm", all(decided), "; ".join(closes)))
+    if pe_fit is not None:
+        text, ok = _exponent_decision(pe_fit, (0, 1))
+        closes = "" if ok else close_exponent(sweep["amplitude_m"], sweep["peclet_flowing"], core)
+        answer = f"Peclet number in the flow ~ x0^{text}"
+    else:
+        text, ok = _exponent_decision(d_fit, (1, 2))
+        closes = "" if ok else close_exponent(sweep["speed"], sweep["D_xx"], core)
+        answer = f"D_xx ~ speed^{text} (D over the whole pile: the flow's own D not measured)"
+    d_text, _ = _exponent_decision(d_fit, (1, 2))
+    doc.answer(Answer("3. Diffusion against convection: does the Peclet number grow with the stroke?",
+                      answer + (f"; over the whole pile D_xx ~ speed^{d_text}" if pe_fit is not None else ""),
+                      f"t on the slope of the log-log fit over the sweep's runs (n = {n} per stroke)", ok, closes))
 
 
 def localisation_section(doc: "Doc", ctx: Context) -> None:
@@ -541,8 +674,57 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
           "pile still steepens, as it must where the theory has no cyclic solution.")
     if ctx.base is None:
         return
-    for high in (m for m in ctx.materials.values() if not m["is_base"]):
-        _bulk_against_base(doc, ctx, compare, high)
+    compared = [_bulk_against_base(doc, ctx, compare, high) for high in ctx.materials.values() if not high["is_base"]]
+    _localisation_answer(doc, compare, [c for c in compared if c is not None])
+
+
+def _domain_edge(mat) -> tuple[float, float, str]:
+    """2 phi + phi_w (deg) of a calibrated material, the p of Student's t that it differs from 90
+    (from phi's seeds; phi_w exact) and which side of the domain's edge that puts it on."""
+    phi = pd.Series(mat["phi_values"], dtype=float).dropna()
+    edge = 2 * mat["phi"] + mat["phi_w"]
+    if len(phi) < 2:
+        return edge, float("nan"), "not known (one seed)"
+    t = (edge - 90) / (2 * _sem(phi))
+    p = float(2 * stats.t.sf(abs(t), len(phi) - 1))
+    side = ("outside the domain" if edge > 90 else "inside the domain") if p < 0.05 else "not known to lie on either side"
+    return edge, p, side
+
+
+def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list) -> None:
+    """Question 4's row of the answers: settled where a setting known (at 95%) to lie outside the
+    domain of the cyclic solution has a bulk share of the circulation that differs from the base's;
+    otherwise what is missing: such a setting (the calibration seeds that would place one), or the
+    runs per ensemble to resolve the flux shares."""
+    if not compared:
+        return
+    words, closes, settled = [], [], False
+    for c in compared:
+        high = c["high"]
+        edge, p_edge, side = _domain_edge(high)
+        text = (f"{high['setting']}: 2 phi + phi_w = {edge:.0f} deg ({side}"
+                + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
+        if c["flux"] is not None:
+            fa, fb, ft = c["flux"]
+            text += (f", bulk share of the circulation {_pm(fb)} against {_pm(fa)} at the base "
+                     f"(Welch p = {ft.pvalue:.2g})")
+            settled |= side == "outside the domain" and ft.pvalue < 0.05
+            if not ft.pvalue < 0.05:
+                core = float(_core_s(compare[compare["setting"] == high["setting"]]).median())
+                closes.append(f"{high['setting']}, the bulk share: "
+                              + close_difference([fa, fb], float(fb.mean() - fa.mean()), core))
+        words.append(text)
+        if side == "not known to lie on either side":
+            phi = pd.Series(high["phi_values"], dtype=float).dropna()
+            need = runs_for_difference(float(phi.std(ddof=1)), abs((90 - high["phi_w"]) / 2 - high["phi"]))
+            closes.append(f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
+                          f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs {need} one-cycle "
+                          "calibration seeds (or a rougher setting farther outside)")
+    if not any(_domain_edge(c["high"])[2] == "outside the domain" for c in compared):
+        closes.insert(0, "a setting known (at 95%) to lie outside the domain of the cyclic solution: none measured yet")
+    doc.answer(Answer("4. Bulk flow where the theory has no cyclic solution?", "; ".join(words),
+                      "the side of 2 phi + phi_w = 90 deg by t on phi's seeds; bulk share of the circulation "
+                      "by Welch's t against the base at the same stroke", settled, "; ".join(closes)))
 
 
 def _material_tag(mat) -> str:
@@ -550,7 +732,9 @@ def _material_tag(mat) -> str:
     return "base" if mat["is_base"] else f"material[{mat['setting']}]"
 
 
-def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) -> None:
+def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) -> dict | None:
+    """The bulk share of `high`'s runs against the base's: its paragraph and finding; returns
+    {"high", "flux": (base's, high's, Welch) or None} for the answers (None without 2 runs a side)."""
     def sides(col):
         """`col` of the base's runs and of `high`'s, each without NaN (empty where it is not measured)."""
         return tuple(compare.loc[compare["setting"] == m["setting"]].get(col, pd.Series(dtype=float)).dropna()
@@ -558,7 +742,7 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
 
     a, b = sides("share_bulk")
     if len(a) < 2 or len(b) < 2:
-        return
+        return None
     tag = _material_tag(high)
     test = stats.ttest_ind(b, a, equal_var=False)
     doc.number("share_bulk.base", a, "")
@@ -573,8 +757,10 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
             f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
             f"{len(b)} and {len(a)} runs).")
     fa, fb = sides("bulk_flux_share")
+    flux = None
     if len(fa) >= 2 and len(fb) >= 2:
         ft = stats.ttest_ind(fb, fa, equal_var=False)
+        flux = (fa, fb, ft)
         doc.number("bulk_flux_share.base", fa, "")
         doc.number(f"bulk_flux_share.{tag}", fb, "", welch_t=float(ft.statistic), p_value=float(ft.pvalue))
         text += (f" Counted as flux (the share of the circulation leaving the boundary layers): {_pm(fb)} "
@@ -589,6 +775,7 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
                                                        else "no drift resolved") + ".")
     doc.p(text)
     doc.finding("Localised or bulk flow: " + text)
+    return {"high": high, "flux": flux}
 
 
 def slope_drift(per_cycle: dict, runs: pd.DataFrame) -> pd.Series:
@@ -657,6 +844,30 @@ def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.
     return table
 
 
+def _lid_answer(doc: "Doc", kg: float, table: pd.DataFrame, core_s_per_run: float) -> None:
+    """Question 5's row of the answers for one lid mass: settled where an observable of the table
+    changes with the lid over all its tests (Holm p < 0.05); otherwise the runs per ensemble that
+    would resolve the convection speed's ratio these runs show."""
+    tested = table[table["p"].notna()]
+    if tested.empty:
+        return
+    changed = tested[tested["p_holm"] < 0.05]
+    words = "; ".join(f"{r.observable} {'x %.2f (%.2f to %.2f)' % (r.effect, r.low, r.high) if r.as_ratio else '%+.2g (%.2g to %.2g)' % (r.effect, r.low, r.high)}"
+                      for r in tested.itertuples() if r.column in ("speed", "beta_steady_deg"))
+    closes = ""
+    speed = tested[tested["column"] == "speed"]
+    if changed.empty and len(speed):
+        r = speed.iloc[0]
+        closes = "the speed's ratio: " + close_difference([np.log(r["free"]), np.log(r["lid"])], float(np.log(r["effect"])),
+                                                          core_s_per_run)
+    doc.answer(Answer(f"5. The lid ({kg * 1e3:g} g): does it slow the flow and flatten the slope?",
+                      (f"changes {', '.join(changed['observable'])}" if len(changed) else "no change resolved")
+                      + f" ({words}, 95%)",
+                      f"Welch's t per observable, Holm over the table's {len(tested)} tests; n = "
+                      f"{len(speed.iloc[0]['lid']) if len(speed) else '?'} with the lid, "
+                      f"{len(speed.iloc[0]['free']) if len(speed) else '?'} free", not changed.empty, closes))
+
+
 def lid_section(doc: "Doc", ctx: Context) -> None:
     doc.h3("What does a lid change?")
     ref = ctx.ref
@@ -695,6 +906,7 @@ def lid_section(doc: "Doc", ctx: Context) -> None:
             findings.append(f"a lid of {kg * 1e3:g} g ({len(g)} runs against {len(free)} free): not tested "
                             "(a test needs 2 runs on each side)")
             continue
+        _lid_answer(doc, kg, table, float(_core_s(g).median()))
         findings.append(f"a lid of {kg * 1e3:g} g ({len(g)} runs against {len(free)} free): "
                         + (("changes " + ", ".join(decided)) if decided else "no change resolved over the table")
                         + (f"; p < 0.05 on its own but not over the {n_tests} tests: "
@@ -867,6 +1079,7 @@ class Doc:
 
     def __init__(self, m: Measured, fig_dir: Path, doc_dir: Path):
         self.m, self.fig_dir, self.lines, self.findings, self.numbers = m, fig_dir, [], [], []
+        self.answers: list[Answer] = []
         self.rel = os.path.relpath(fig_dir, doc_dir)
 
     def h1(self, text):
@@ -883,6 +1096,9 @@ class Doc:
 
     def finding(self, text):
         self.findings.append(text)
+
+    def answer(self, answer: Answer):
+        self.answers.append(answer)
 
     def number(self, key: str, values=None, unit: str = "", *, value=None, sd=None, se=None, dof=None,
                n=None, note=None, **extra):
@@ -962,14 +1178,31 @@ class Doc:
             self.p(f"Not measured (not finished): {len(self.m.missing)} runs: "
                    + ", ".join(f"`{r}`" for r in self.m.missing[:12]) + (" ..." if len(self.m.missing) > 12 else ""))
 
+    def answers_table(self) -> list[str]:
+        """The answers as Markdown lines: a table, one row a question, and how to read it."""
+        cells = [[c.replace("|", "/") for c in a.row()] for a in self.answers]
+        return (["## The answers", "",
+                 "Each of the paper's open questions this study's runs bear on: what they say, the test that "
+                 "decides it, and where it stays open, the runs that would close it: the runs per ensemble "
+                 "for which a two-sided test at 5% resolves the difference these runs show with 80% power "
+                 "at their pooled spread (`analysis.reports.answers`), costed at the median core-seconds of "
+                 "the runs concerned. A difference these runs show is itself uncertain: the runs it asks "
+                 "for are what a real difference of that size would need.", "",
+                 "| " + " | ".join(ANSWER_HEADER) + " |", "|" + "---|" * len(ANSWER_HEADER)]
+                + ["| " + " | ".join(r) + " |" for r in cells] + [""])
+
     def write(self, path: Path):
         summary = [f"- {f}" for f in self.findings] or ["- (no section had the runs it needs)"]
         i = self.lines.index(SUMMARY_MARK)
         lines = self.lines[:i] + summary + self.lines[i + 1:]
+        if self.answers:
+            j = lines.index("## Summary")
+            lines[j:j] = self.answers_table()
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(path, "\n".join(lines).rstrip() + "\n")
         summary = {"report": path.name, "study": self.m.study_name, "study_file": self.m.study_file,
                    "results": self.m.results, "runs_measured": len(self.m.runs),
                    "runs_missing": len(self.m.missing), "intervals": "Student-t 95%, n - 1 dof (ensembles)",
-                   "findings": self.findings, "numbers": self.numbers}
+                   "answers": [a.as_dict() for a in self.answers], "findings": self.findings,
+                   "numbers": self.numbers}
         write_text_atomic(path.with_suffix(".json"), json.dumps(jsonable(summary), indent=1) + "\n")

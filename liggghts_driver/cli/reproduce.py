@@ -1,6 +1,7 @@
 """Reproduce the paper by simulation: run a reproduction study on Dask and write its report.
 
-    embankment reproduce --scale small            # liggghts_driver/flows/studies/small.toml -> docs/reproduction.md
+    embankment reproduce --scale small            # liggghts_driver/flows/studies/small.toml -> docs/reproduction-small.md
+    embankment reproduce --scale campaign         # the campaign that answers the paper's questions -> docs/reproduction.md
     embankment reproduce --scale paper --cluster slurm --workers 20 --walltime 2-00:00:00
     embankment reproduce --study my-reproduction.toml --report out/report.md
 
@@ -23,9 +24,9 @@ def configure(p) -> None:
                        help="small: a few hundred grains, under an hour on 2 cores (default); "
                             "paper: the paper's geometry, sized for a cluster")
     which.add_argument("--study", type=Path, help="a reproduction study file of your own instead")
-    p.add_argument("--report", type=Path, default=Path("docs/reproduction.md"),
+    p.add_argument("--report", type=Path, default=None,
                    help="the Markdown report; figures go to figures/<report name>/ beside it "
-                        "(default: docs/reproduction.md)")
+                        "(default: the study file's `report`, else docs/<study name>.md)")
     p.add_argument("--no-run", action="store_true", help="only measure finished runs and write the report")
     add_cluster_arguments(p)
 

@@ -26,7 +26,7 @@ from .box import wedge_check
 from .postprocess import after_run
 from .steady import run_as_asked
 
-SCALES = ("small", "paper")
+SCALES = ("small", "campaign", "paper")
 # A run restarted from another run's settled pile (the study's packing cache) starts without the
 # contacts' tangential history. A test with 4 seeds resolved no effect of it (docs/speed-vs-error.md),
 # but ensembles compared here should not differ by how their piles were made: every run settles
@@ -39,14 +39,20 @@ def study_file(scale: str) -> Path:
     return STUDY_DIR / f"{scale}.toml"
 
 
+def report_path(study: Study) -> Path:
+    """Where a study's report goes unless told: its study file's `report`, else docs/<name>.md."""
+    return Path(study.report) if study.report else Path("docs") / f"{study.name}.md"
+
+
 def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, scheduler=None,
               run: bool = True, progress=None) -> Path:
     """Run the study's missing runs (unless run=False), measure the finished ones and write the
-    report (default docs/reproduction.md, figures in docs/figures/reproduction/); return its path."""
+    report (default `report_path(study)`, its figures in figures/<its stem>/ beside it); return
+    its path."""
     if run:
         run_study(study, root, scheduler=scheduler, reuse_packing=PACKING_CACHE, after=after_run, progress=progress,
                   runner=run_as_asked)
-    report = Path(report) if report is not None else Path("docs/reproduction.md")
+    report = Path(report) if report is not None else report_path(study)
     write_report(collect(study, root), report)
     return report
 

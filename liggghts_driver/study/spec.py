@@ -17,7 +17,9 @@ fewer seeds rather than some settings with all of them. The order changes no run
 the study's base pile apart from its runs (a reproduction reads phi from its `seeds-*.json`).
 `repose = "<name>"` names the result files of a study of the base pile shaken in its box
 (`bulldozer.drive = "box"`): a reproduction compares its slopes with their steady slopes, the
-vibrated angle of repose.
+vibrated angle of repose. `report = "docs/<file>.md"` is where `embankment reproduce` writes the
+study's report (a path relative to the working directory, as `--report`; default
+`docs/<study name>.md`).
 
 Each run lives in `<root>/<study name>/<run id>/`, a run folder of `run_scene`; the id is a readable
 prefix of its overrides plus a hash of the resolved scene, so the same scene keeps its folder.
@@ -122,6 +124,7 @@ class Study:
     duplicates: tuple[str, ...] = ()   # override sets dropped because they resolve to an earlier run's scene
     calibration: str | None = None     # a results folder (<root>/results/<name>/) calibrating the base pile
     repose: str | None = None          # a results folder of the base pile shaken in its box (drive = box)
+    report: str | None = None          # the reproduction report's Markdown file (relative to the working directory)
 
     def directory(self, root: str | Path = DEFAULT_ROOT) -> Path:
         return Path(root) / self.name
@@ -140,7 +143,7 @@ def load_study(path: str | Path) -> Study:
     source = str(path)
     data = _read_toml(path, source)
     problems: list = []
-    known = ("name", "base", "grid", "runs", "cluster", "order", "calibration", "repose")
+    known = ("name", "base", "grid", "runs", "cluster", "order", "calibration", "repose", "report")
     for key in data:
         if key not in known:
             problems.append((None, {}, key, data[key], f"unknown key or table; known: {', '.join(known)}"))
@@ -163,6 +166,9 @@ def load_study(path: str | Path) -> Study:
         if value is not None and (not isinstance(value, str) or not NAME_RE.match(value)):
             problems.append((None, {}, key, value,
                              "must name a folder of <root>/results/ (1-100 letters, digits, '_', '-', '.')"))
+    report = data.get("report")
+    if report is not None and (not isinstance(report, str) or not report.endswith(".md") or Path(report).is_absolute()):
+        problems.append((None, {}, "report", report, "must be a relative path of a Markdown file (ending .md)"))
     cluster = _cluster_spec(data.get("cluster", {}), problems)
     order = data.get("order", "runs-first")
     if order not in ORDERS:
@@ -178,7 +184,7 @@ def load_study(path: str | Path) -> Study:
     if problems:
         raise StudyError(problems, source)
     return Study(name=name, path=path.resolve(), base=base_path, runs=tuple(runs), cluster=cluster,
-                 duplicates=tuple(duplicates), calibration=calibration, repose=repose)
+                 duplicates=tuple(duplicates), calibration=calibration, repose=repose, report=report)
 
 
 def _read_toml(path: Path, source: str) -> dict:

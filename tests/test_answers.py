@@ -1,0 +1,113 @@
+"""The report's answers to the open questions: the verdicts on prescribed measurements, and what
+would close an open one, against the power calculations they rest on."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis.physics.design import runs_for_difference, runs_for_exponent
+from analysis.reports.answers import Answer, close_against_theory, close_difference, close_exponent, cost
+from analysis.reports.reproduction import SUMMARY_MARK, Context, Doc, Measured, _exponent_decision, _slope_answer
+
+
+def test_what_closes_a_difference_is_the_two_sample_runs_at_the_pooled_spread_and_their_cost():
+    a, b = [0.0, 2.0, 4.0], [1.0, 3.0, 5.0]   # SD 2 in each
+    n = runs_for_difference(2.0, 2.0, two_sample=True)
+    assert n == 17
+    text = close_difference([a, b], 2.0, 3600.0)
+    assert text == (f"to resolve 2 at the pooled SD 2 (4 dof): {n} runs per ensemble "
+                    f"({2 * n - 6} more in all, about {2 * n - 6} core-hours)")
+    # where the runs made already reach the plan, the test's own dof fell short: one more a side
+    assert cost(2, 2, 1800.0, have=4).endswith("one more run per ensemble (2 more in all, about 1 core-hours)")
+    assert "no spread measured" in close_difference([[1.0], [2.0]], 1.0, 60.0)
+
+
+def test_a_theory_too_uncertain_for_the_difference_is_said_to_need_a_tighter_theory_not_runs():
+    text = close_against_theory([[6.0, 8.0], [7.0, 9.0]], 0.4, 0.8, 1000.0)
+    assert text.startswith("no number of runs: the theory's own uncertainty (0.8) is too large to resolve 0.4")
+    assert "below 0.14 first" in text
+    text = close_against_theory([[6.0, 8.0], [7.0, 9.0]], 3.0, 0.3, 3600.0)
+    assert text.startswith("to resolve 3 at the pooled SD 1.4 (2 dof) and the theory's 0.3: ")
+
+
+def test_what_closes_an_exponent_is_the_runs_per_stroke_at_the_spread_of_the_log():
+    x = np.repeat([0.005, 0.01, 0.02], 2)
+    y = x ** 2 * np.exp(np.tile([-0.2, 0.2], 3))     # log spread: SD 0.283 at each stroke
+    sd = np.std([-0.2, 0.2], ddof=1)
+    n = runs_for_exponent(sd, [0.005, 0.01, 0.02], 1.0)
+    text = close_exponent(x, y, 0.0)
+    assert text.startswith(f"exponents 1 apart over 3 strokes at the spread of the log, {sd:.2g} (3 dof): "
+                           f"{n} runs per ensemble")
+    assert close_exponent([0.01, 0.01], [1.0, 2.0], 0.0) == "at least two strokes first"
+
+
+@pytest.mark.parametrize("b, se, verdict, decided", [
+    (1.9, 0.1, "2, not 1 (p = ", True),
+    (1.5, 0.5, "consistent with 1 (p = ", False),
+    (1.5, 0.05, "neither 1 (p = ", True),
+])
+def test_an_exponent_decides_when_exactly_one_alternative_or_none_survives(b, se, verdict, decided):
+    text, ok = _exponent_decision({"exponent": b, "exponent_err": se, "points": 12}, (1, 2))
+    assert verdict in text and ok is decided and "(95%, 10 dof)" in text
+
+
+def _starts(betas_by_start):
+    rows = [{"initial_slope_deg": s, "seed": k + 1, "beta_steady_deg": b, "wall_s": 600.0, "core_s": 600.0,
+             "base_material": True, "beta_initial_deg": s}
+            for s, betas in betas_by_start.items() for k, b in enumerate(betas)]
+    return pd.DataFrame(rows)
+
+
+def _tests(starts, targets):
+    from analysis.reports.reproduction import _theory_test
+
+    return [_theory_test(name, s, g["beta_steady_deg"], t, sd) for name, t, sd in targets
+            for s, g in starts.groupby("initial_slope_deg")]
+
+
+def test_the_slope_question_is_settled_when_one_alternative_holds_for_every_start_and_the_others_fail(tmp_path):
+    starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
+    shaken = pd.DataFrame({"seed": [1, 2, 3], "beta_initial_deg": [20.0] * 3, "beta_steady_deg": [19.5, 20.5, 20.0],
+                           "speed": [1e-7] * 3})
+    ctx = Context(starts, starts, starts, starts, {}, {}, {}, shaken, "results/shaken")
+    doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+    tests = _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, 0.2), ("phi (15.0 deg)", 15.0, 0.3)])
+    tests += [{"alternative": "the vibrated repose angle (20.0 deg)", "start": s, "values": g["beta_steady_deg"],
+               "difference": g["beta_steady_deg"].mean() - 20.0, "p": 1e-4, "shaken": shaken["beta_steady_deg"]}
+              for s, g in starts.groupby("initial_slope_deg")]
+    _slope_answer(doc, ctx, starts, tests)
+    (a,) = doc.answers
+    assert a.settled and "consistent with beta_cyclic (9.0 deg), with no other tested" in a.answer
+    assert "phi (15.0 deg): 2 of 2 starts differ" in a.answer and "n = 3/3 per start" in a.test
+    assert "a second friction regime" in a.closes   # the question asks for two; one is measured
+
+
+def test_the_slope_question_stays_open_without_the_shaken_pile_and_says_what_resolves_the_rest(tmp_path):
+    starts = _starts({0.0: [7.0, 9.0, 8.0], 20.0: [6.0, 10.0, 8.0]})
+    ctx = Context(starts, starts, starts, starts, {}, {}, {})
+    doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+    _slope_answer(doc, ctx, starts, _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, 0.2),
+                                                    ("phi (10.0 deg)", 10.0, 0.2)]))
+    (a,) = doc.answers
+    assert not a.settled and "the vibrated repose angle: not measured" in a.closes
+    # phi is 2 deg above every start's mean, unresolved with 3 runs: the runs that resolve 2 deg
+    assert "phi (10.0 deg): to resolve 2 at the pooled SD 1.6 (4 dof) and the theory's 0.2: " in a.closes
+
+
+def test_the_answers_stand_before_the_summary_and_in_the_json(tmp_path):
+    m = Measured(pd.DataFrame({"x": [1]}), {}, {}, "s", "s.toml", "runs/s", [])
+    doc = Doc(m, tmp_path / "figures", tmp_path)
+    doc.lines += ["# title", "", "## Summary", "", SUMMARY_MARK, ""]
+    doc.finding("a finding")
+    doc.answer(Answer("2. Q", "x0^2 | or 1", "t", True))
+    doc.answer(Answer("5. Lid", "none", "Welch", False, "7 runs per ensemble"))
+    doc.write(tmp_path / "r.md")
+    text = (tmp_path / "r.md").read_text()
+    assert text.index("## The answers") < text.index("## Summary") < text.index("- a finding")
+    assert "| 2. Q | x0^2 / or 1 | t | settled | - |" in text    # a pipe in a cell cannot break the table
+    assert "| 5. Lid | none | Welch | open | 7 runs per ensemble |" in text
+    summary = json.loads((tmp_path / "r.json").read_text())
+    assert [a["settled"] for a in summary["answers"]] == [True, False]
