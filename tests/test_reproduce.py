@@ -323,7 +323,7 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     folder.mkdir(parents=True)
 
     def record(drive, seed, settled, beta):
-        return {"scene": {"bulldozer": {"drive": drive}, "model": {"seed": seed}},
+        return {"scene": {"bulldozer": {"drive": drive, "amplitude_m": 0.02, "period_s": 1.0}, "model": {"seed": seed}},
                 "measured": {"row": {"beta_initial_deg": settled, "beta_steady_deg": beta, "speed": 1e-6},
                              "per_cycle": {"cycle": [0], "beta_deg": [beta]}}}
     # a wall-driven run and an unmeasured one in the folder are not the vibrated repose angle
@@ -333,18 +333,24 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     shaken, source = repose_runs(study, tmp_path)
     assert shaken["beta_steady_deg"].tolist() == [11.0, 12.0] and shaken["seed"].tolist() == [1, 2]
     assert shaken["speed"].tolist() == [1e-6, 1e-6] and source.endswith("results/pile-shaken")
+    assert shaken["amplitude_m"].tolist() == [0.02, 0.02] and shaken["period_s"].tolist() == [1.0, 1.0]
 
     # a start far below the shaken pile differs (Welch's t over both ensembles), one at it does not;
     # the 20 deg start's seeds 1 and 2 settled as the shaken runs did (the same piles): a paired t
     starts = pd.DataFrame({"initial_slope_deg": [0.0] * 3 + [20.0] * 3, "seed": [1, 2, 3] * 2,
                            "beta_initial_deg": [0.1, 0.2, 0.3, 21.0, 19.0, 20.0],
-                           "beta_steady_deg": [6.0, 6.2, 6.4, 11.0, 12.5, 11.2], "speed": [6e-4, 8e-4] * 3})
+                           "beta_steady_deg": [6.0, 6.2, 6.4, 11.0, 12.5, 11.2], "speed": [6e-4, 8e-4] * 3,
+                           "amplitude_m": 0.02, "period_s": 1.0})
+    # a run shaken harder in the same folder is not the wall's own motion: left out of the comparison
+    harder = pd.DataFrame({"seed": [1], "amplitude_m": [0.04], "period_s": [0.5], "beta_initial_deg": [21.0],
+                           "beta_steady_deg": [2.0], "speed": [1e-4]})
+    shaken = pd.concat([shaken, harder], ignore_index=True)
     m = Measured(starts, {}, {}, "s", "s.toml", "runs/s", [])
     ctx = Context(starts, starts, starts, starts, {}, {}, {}, shaken, source)
     doc = Doc(m, tmp_path, tmp_path)
     tests = []
     sentence = _vibrated_repose(doc, ctx, starts, tests)
-    paragraph = doc.lines[-2]
+    paragraph = next(line for line in doc.lines if line.startswith("The third alternative"))
     assert "its grains moving 0.001 +/- 0 (n = 2) mm/cycle over the steady window, against 0.7 +/- 0.11 (n = 6)" \
         in paragraph, paragraph
     assert "vibrated repose angle 11.5 +/- 6.4 (n = 2) deg" in sentence
@@ -354,7 +360,13 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     assert re.search(r"20 deg start \+0\.1 deg \(Welch t = [\d.]+, p = [\d.]+, 3 and 2 runs: not distinguishable; "
                      r"the same 2 settled piles, paired: 0\.25 \+/- 3\.2 \(n = 2\) deg, t = 1\.00, p = 0\.5: "
                      r"not distinguishable\)", sentence), sentence
+    # the harder run against Coulomb's sliding block: its pile (seed 1) holds phi_s = 11.0 + atan(0.040)
+    # = 13.3 deg, and at Gamma = 0.322 (atan 17.8 deg) the line is below 0: the surface flows flat
+    table = [line for line in doc.lines if line.startswith("| ")]
+    assert table[-1].startswith("| 40 | 0.5 | 0.322 | 1 | 21 (n = 1) | 2 (n = 1) | 0.1 (n = 1) | 0 (n = 1) | 2 (n = 1) |")
+    assert table[-2].startswith("| 20 | 1 | 0.040 | 2 | ")
     keys = {n["key"]: n for n in doc.numbers}
+    assert keys["shaken.beta_steady_deg[Gamma=0.322]"]["predicted_deg"] == [0.0]
     assert keys["base.vibrated_repose_deg"]["n"] == 2
     assert keys["base.beta_steady_minus_vibrated_repose_deg.start_0"]["p_value"] < 0.05
     assert keys["base.beta_steady_minus_vibrated_repose_deg.start_20"]["paired_difference_deg"] == [0.0, 0.5]
@@ -363,3 +375,33 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
     assert tests[1]["paired"] and tests[1]["p"] == pytest.approx(0.5, abs=0.01)
     assert _vibrated_repose(Doc(m, tmp_path, tmp_path), Context(starts, starts, starts, starts, {}, {}, {}),
                             starts, []) == ""
+
+
+def test_the_shaken_piles_slope_is_set_against_coulombs_sliding_block_at_each_acceleration(tmp_path):
+    import pandas as pd
+
+    from analysis.reports.reproduction import Context, Doc, Measured, _shaken_by_acceleration, gamma
+
+    assert gamma(0.02, 1.0) == pytest.approx(0.5 * 0.02 * (2 * np.pi) ** 2 / 9.80665)
+    own_gamma, hard_gamma = gamma(0.02, 1.0), gamma(0.0186, 0.5)
+    # two piles holding phi_s = 20 and 22 deg: at the wall's motion they sit atan(Gamma) below it,
+    # shaken at 0.15 g they should fall to phi_s - atan(0.15) = 11.5 and 13.5 deg
+    at_wall = [phi - np.degrees(np.arctan(own_gamma)) for phi in (20.0, 22.0)]
+    shaken = pd.DataFrame({"seed": [1, 2, 1, 2], "amplitude_m": [0.02, 0.02, 0.0186, 0.0186],
+                           "period_s": [1.0, 1.0, 0.5, 0.5], "beta_initial_deg": [24.0] * 4,
+                           "beta_steady_deg": at_wall + [12.5, 14.5], "speed": [1e-7] * 4})
+    starts = pd.DataFrame({"seed": [1, 2], "amplitude_m": 0.02, "period_s": 1.0, "beta_steady_deg": [6.0, 6.0]})
+    ctx = Context(starts, starts, starts, starts, {}, {}, {}, shaken, "results/shaken")
+    doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+    _shaken_by_acceleration(doc, ctx, starts)
+    hard = {n["key"]: n for n in doc.numbers}[f"shaken.beta_steady_deg[Gamma={hard_gamma:.3f}]"]
+    expected = [phi - np.degrees(np.arctan(hard_gamma)) for phi in (20.0, 22.0)]
+    assert hard["predicted_deg"] == pytest.approx(expected) and expected[0] == pytest.approx(11.48, abs=0.01)
+    row = next(line for line in doc.lines if line.startswith("| 18.6 | 0.5 | 0.150 | 2 | "))
+    assert row.endswith("| 1.02 +/- 0 (n = 2) |")    # each pile 12.5 - 11.48 and 14.5 - 13.48 deg above its line
+    # the line meets the bulldozed 6 deg at tan(21 - 6) = 0.27 g, 6.7 times the wall's 0.040
+    assert "at Gamma = tan(phi_s - beta) = 0.27, 6.7 times the wall's own 0.040." in doc.lines[-2]
+    # one acceleration only: no table
+    single = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+    _shaken_by_acceleration(single, Context(starts, starts, starts, starts, {}, {}, {}, shaken.iloc[:2], ""), starts)
+    assert single.lines == []

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from scipy import stats
+from scipy.constants import g as GRAVITY_M_S2
 
 from analysis.io.atomic import atomic_path, write_text_atomic
 from analysis.io.store import jsonable
@@ -266,13 +267,69 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
                 + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + "." + vibrated)
 
 
-def _shaken_motion(ctx: Context, starts: pd.DataFrame) -> str:
+def _shaken_motion(shaken: pd.DataFrame, starts: pd.DataFrame) -> str:
     """How much the shaken pile's grains move against the bulldozed pile's, in words."""
-    speed = ctx.repose["speed"].dropna()
+    speed = shaken["speed"].dropna()
     if speed.empty or "speed" not in starts:
         return ""
     return (f", its grains moving {_pm(speed * 1e3)} mm/cycle over the steady window, against "
             f"{_pm(starts['speed'].dropna() * 1e3)} under the wall (every start)")
+
+
+def gamma(amplitude_m, period_s):
+    """The peak acceleration of x(t) = x0 (1 - cos(2 pi t / T)) / 2, in units of g."""
+    return 0.5 * np.asarray(amplitude_m, float) * (2 * np.pi / np.asarray(period_s, float)) ** 2 / GRAVITY_M_S2
+
+
+def _at_the_walls_motion(shaken: pd.DataFrame, starts: pd.DataFrame) -> pd.DataFrame:
+    """The shaken runs whose box moves as the starts' wall does (same stroke and period)."""
+    x0, period = float(starts["amplitude_m"].iloc[0]), float(starts["period_s"].iloc[0])
+    return shaken[np.isclose(shaken["amplitude_m"], x0) & np.isclose(shaken["period_s"], period)]
+
+
+def _shaken_by_acceleration(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> None:
+    """The shaken pile's slope against the box's peak acceleration Gamma g, beside Coulomb's sliding
+    block: a slope beta under a horizontal Gamma g toward its foot slides once beta + atan(Gamma)
+    exceeds the pile's friction angle phi_s, so a pile shaken harder than it can hold relaxes to
+    phi_s - atan(Gamma). phi_s of each settled pile (seed) is its steady slope at the wall's own
+    motion plus atan of that motion's Gamma; the prediction for a run is the smaller of phi_s -
+    atan(Gamma) (at least 0: beyond atan(Gamma) = phi_s both half cycles fail and the surface flows
+    flat) and the slope it settled at (a pile already below it does not move). Only where the shaken
+    runs hold more than one acceleration."""
+    shaken = ctx.repose.assign(gamma=gamma(ctx.repose["amplitude_m"], ctx.repose["period_s"]))
+    if shaken["gamma"].round(4).nunique() < 2:
+        return
+    own = _at_the_walls_motion(shaken, starts)
+    phi_s = (own["beta_steady_deg"] + np.degrees(np.arctan(own["gamma"]))).groupby(own["seed"]).mean()
+    rows = []
+    for (x0, period), g in shaken.groupby(["amplitude_m", "period_s"], sort=False):
+        gam = float(g["gamma"].iloc[0])
+        known = g[g["seed"].isin(phi_s.index)]
+        line = np.maximum(known["seed"].map(phi_s) - np.degrees(np.arctan(gam)), 0.0)
+        predicted = np.minimum(known["beta_initial_deg"], line)
+        diff = known["beta_steady_deg"] - predicted
+        rows.append((gam, [f"{x0 * 1e3:g}", f"{period:g}", f"{gam:.3f}", len(g), _pm(g["beta_initial_deg"]),
+                           _pm(g["beta_steady_deg"]), _pm(g["speed"] * 1e3), _pm(predicted), _pm(diff)]))
+        doc.number(f"shaken.beta_steady_deg[Gamma={gam:.3f}]", g["beta_steady_deg"], "deg",
+                   amplitude_m=float(x0), period_s=float(period), predicted_deg=predicted.tolist())
+    doc.table(["x0 (mm)", "T (s)", "Gamma (peak acceleration / g)", "runs", "slope after settling (deg)",
+               "steady slope (deg)", "grain speed (mm/cycle)", "Coulomb: phi_s - atan(Gamma) (deg)",
+               "measured - Coulomb (deg)"], [r for _, r in sorted(rows, key=lambda t: t[0])])
+    bulldozed = starts["beta_steady_deg"].dropna()
+    reach = ""
+    if len(phi_s) and len(bulldozed):
+        need = float(np.tan(np.radians(phi_s.mean() - bulldozed.mean())))
+        own_gamma = float(gamma(starts["amplitude_m"].iloc[0], starts["period_s"].iloc[0]))
+        reach = (f" Coulomb's line meets the bulldozed steady slope ({bulldozed.mean():.1f} deg, every start) at "
+                 f"Gamma = tan(phi_s - beta) = {need:.2f}, {need / own_gamma:.1f} times the wall's own {own_gamma:.3f}.")
+    doc.p("The same settled piles shaken harder: every run of the shaken study by the peak acceleration of its "
+          "box. Coulomb's sliding block says a slope beta under a horizontal Gamma g toward its foot slides once "
+          "beta + atan(Gamma) exceeds the pile's friction angle phi_s, so a pile shaken beyond what it holds "
+          "relaxes to phi_s - atan(Gamma); phi_s of each pile (seed) is its steady slope at the wall's own "
+          f"motion plus atan of that motion's Gamma ({', '.join(f'{v:.1f}' for v in phi_s)} deg), a pile "
+          "already below the line stays where it settled, and beyond atan(Gamma) = phi_s both half cycles "
+          "fail and the surface flows flat (0 deg). The last column is each run's slope less its own "
+          "pile's prediction (mean +/- t95, n)." + reach)
 
 
 def _same_piles(g: pd.DataFrame, shaken: pd.DataFrame) -> pd.DataFrame | None:
@@ -308,7 +365,13 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list
         doc.p("The angle of repose of the pile under vibration is not measured for this study (no `repose` "
               "results named in its study file).")
         return ""
-    v = ctx.repose["beta_steady_deg"]
+    own = _at_the_walls_motion(ctx.repose, starts)
+    if own.empty:
+        doc.p(f"The pile shaken in its box (`{ctx.repose_source}`) has no run at the wall's own x(t) (x0 = "
+              f"{starts['amplitude_m'].iloc[0] * 1e3:g} mm, T = {starts['period_s'].iloc[0]:g} s) to compare with.")
+        _shaken_by_acceleration(doc, ctx, starts)
+        return ""
+    v = own["beta_steady_deg"]
     doc.number("base.vibrated_repose_deg", v, "deg", note=f"the pile shaken in its box; {ctx.repose_source}")
     parts = []
     for slope, g in starts.groupby("initial_slope_deg"):
@@ -325,7 +388,7 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list
         text = (f"{label} start {b.mean() - v.mean():+.1f} deg (Welch t = {test.statistic:.2f}, "
                 f"p = {test.pvalue:.2g}, {len(b)} and {len(v)} runs: {verdict}")
         extra = {}
-        pairs = _same_piles(g, ctx.repose)
+        pairs = _same_piles(g, own[["seed", "beta_initial_deg", "beta_steady_deg"]])
         if pairs is not None:
             paired = stats.ttest_rel(pairs["wall"], pairs["shaken"])
             d = pairs["wall"] - pairs["shaken"]
@@ -342,7 +405,8 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list
     doc.p(f"The third alternative, the angle of repose under vibration: the same pile, started steep, its "
           f"whole box shaken by the wall's own x(t) with the wall at rest in it (`bulldozer.drive = "
           f"\"box\"`; results in `{ctx.repose_source}`), has a steady slope of {_pm(v)} deg"
-          + _shaken_motion(ctx, starts) + ". Against it: " + "; ".join(parts) + ".")
+          + _shaken_motion(own, starts) + ". Against it: " + "; ".join(parts) + ".")
+    _shaken_by_acceleration(doc, ctx, starts)
     return f" Against the vibrated repose angle {_pm(v)} deg: " + "; ".join(parts) + "."
 
 
@@ -380,7 +444,7 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
     answer = (f"steady slopes {mean}; " + (f"consistent with {holds[0]}, with no other tested" if settled and holds else
                                            "none of them" if settled else
                                            "no alternative is singled out") + f" ({'; '.join(verdicts)})")
-    if ctx.repose is None or ctx.repose.empty:
+    if not any("shaken" in t for t in tests):
         settled = False
         closes.append("the vibrated repose angle: not measured (a study of this pile shaken in its box, "
                       "`bulldozer.drive = \"box\"`, named by the study file's `repose`)")

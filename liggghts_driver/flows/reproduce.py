@@ -74,7 +74,8 @@ def roles(study: Study) -> pd.DataFrame:
                      "friction_deg": s.material.friction_deg,
                      "wall_friction_deg": s.material.wall_friction_deg,
                      "rolling_friction": s.material.rolling_friction, "rough_face": s.bulldozer.rough_face,
-                     "drive": s.bulldozer.drive, "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
+                     "drive": s.bulldozer.drive, "period_s": s.bulldozer.period_s,
+                     "cycles": s.bulldozer.cycles, "h0_nominal_m": s.geometry.height_m,
                      "length_m": s.geometry.length_m, "wedge_needs_m": _wedge_needs(s), **_model(s)})
     table = pd.DataFrame(rows)
     base = Counter(table["material"]).most_common(1)[0][0]
@@ -166,14 +167,15 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...],
     return phi, _display(folder)
 
 
-REPOSE_COLUMNS = ("seed", "beta_initial_deg", "beta_steady_deg", "speed")
+REPOSE_COLUMNS = ("seed", "amplitude_m", "period_s", "beta_initial_deg", "beta_steady_deg", "speed")
 
 
 def repose_runs(study: Study, root=DEFAULT_ROOT) -> tuple[pd.DataFrame | None, str]:
     """The measured runs of the study's shaken-box study (`repose` in the study file:
     `<root>/results/<name>/*.json`, records measured by `embankment reproduce` of that study), one
-    row each: seed, slope after settling and steady slope (deg), convection speed (m per cycle);
-    and where they were read from. (None, "") for a study without one."""
+    row each: seed, the box's stroke (m) and period (s), slope after settling and steady slope
+    (deg), convection speed (m per cycle); and where they were read from. (None, "") for a study
+    without one."""
     if study.repose is None:
         return None, ""
     folder = Path(root) / RESULTS_DIR / study.repose
@@ -184,8 +186,11 @@ def repose_runs(study: Study, root=DEFAULT_ROOT) -> tuple[pd.DataFrame | None, s
             continue
         row, _, _ = from_record(rec["measured"])
         if np.isfinite(row.get("beta_steady_deg", np.nan)):
+            drive = rec["scene"]["bulldozer"]
             rows.append({"seed": rec["scene"].get("model", {}).get("seed"),
-                         **{k: float(row.get(k, np.nan)) for k in REPOSE_COLUMNS[1:]}})
+                         "amplitude_m": float(drive.get("amplitude_m", np.nan)),
+                         "period_s": float(drive.get("period_s", np.nan)),
+                         **{k: float(row.get(k, np.nan)) for k in REPOSE_COLUMNS[3:]}})
     if not rows:
         raise FileNotFoundError(f"study {study.name}: repose = {study.repose!r} names {folder}, which holds no "
                                 "measured run with bulldozer.drive = box (embankment reproduce --study ... of it)")
