@@ -405,3 +405,17 @@ def test_the_shaken_piles_slope_is_set_against_coulombs_sliding_block_at_each_ac
     single = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
     _shaken_by_acceleration(single, Context(starts, starts, starts, starts, {}, {}, {}, shaken.iloc[:2], ""), starts)
     assert single.lines == []
+
+
+def test_a_study_file_names_its_report_and_the_campaign_writes_docs_reproduction_md():
+    from liggghts_driver.flows.reproduce import SCALES, report_path
+
+    assert report_path(load_study(study_file("campaign"))) == Path("docs/reproduction.md")
+    assert report_path(load_study(study_file("small"))) == Path("docs/reproduction-small.md")
+    assert report_path(load_study(REDUCED)) == Path("docs/reproduce-reduced.md")   # no `report`: its name
+    assert "campaign" in SCALES
+    # every report a study names is a different file: no study overwrites another's
+    names = [load_study(p).report for p in sorted(study_file("small").parent.glob("*.toml"))
+             if not p.stem.endswith("-base")]
+    named = [n for n in names if n]
+    assert len(named) == len(set(named)) >= 6
