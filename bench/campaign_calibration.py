@@ -46,7 +46,9 @@ def run_missing() -> None:
 
 
 def pooled() -> dict:
-    runs = [r for f in sorted(RESULTS.glob("seeds-*.json")) for r in json.loads(f.read_text())["runs"]]
+    # this pile's own files only: the folder also holds other piles' (seeds-rough-*.json)
+    files = [RESULTS / f"seeds-{first}-{first + n - 1}.json" for first, n in BLOCKS]
+    runs = [r for f in files for r in json.loads(f.read_text())["runs"]]
     scene = load_scene(SCENE)
     phi_w = scene.material.wall_friction_deg
     ci = t_interval([r["phi_from_ratio_deg"] for r in runs if r.get("phi_from_ratio_deg") is not None])

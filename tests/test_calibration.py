@@ -1,6 +1,8 @@
 """Calibration: the inversion of Coulomb's wedge, and a real measurement of a packing's angles."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -57,6 +59,9 @@ def test_contact_friction_half_gives_a_macroscopic_phi_near_24_degrees(tiny_dict
     assert 8 < m["phi_from_ratio_deg"] < 28
     assert 0 < m["phi_from_ratio_deg_err"] < 10
     assert len(m["runs"]) == 3 and all(r["P_passive_N"] > r["P_active_N"] > 0 for r in m["runs"])
+    # the result names the pile it calibrates (one cycle, no lid), so a report can match it to its runs
+    assert m["scene"]["material"] == scene.to_dict()["material"] and m["scene"]["bulldozer"]["cycles"] == 1
+    json.dumps(m, allow_nan=False)
 
 
 def column_pile(heights_m, D=0.005, x0_m=0.0):

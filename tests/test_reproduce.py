@@ -292,15 +292,32 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
                                                     'name = "reproduce-reduced"\ncalibration = "pile-calibration"'))
     study = load_study(tmp_path / "own.toml")
     assert study.calibration == "pile-calibration" and load_study(REDUCED).calibration is None
-    assert calibration_phi(load_study(REDUCED), tmp_path) == ((), "")
+    assert calibration_phi(load_study(REDUCED), tmp_path) == ({}, "")
     with pytest.raises(FileNotFoundError, match="pile-calibration.*holds no seeds-"):
         calibration_phi(study, tmp_path)
     folder = tmp_path / "results" / "pile-calibration"
     folder.mkdir(parents=True)
     for name, phis in (("seeds-1-2.json", [14.0, 16.0]), ("seeds-3-3.json", [15.0, None])):
         (folder / name).write_text(json.dumps({"runs": [{"phi_from_ratio_deg": v} for v in phis]}))
+    # a file that names its scene calibrates that scene's material; one without, the base pile
+    rough = {"material": {"friction_deg": 42.0, "wall_friction_deg": 42.0, "rolling_friction": 0.6},
+             "bulldozer": {"rough_face": True}}
+    (folder / "seeds-rough-1-2.json").write_text(json.dumps({"scene": rough, "runs": [{"phi_from_ratio_deg": 25.0},
+                                                                                      {"phi_from_ratio_deg": 27.0}]}))
     phi, source = calibration_phi(study, tmp_path)
-    assert phi == (14.0, 16.0, 15.0) and source.endswith("results/pile-calibration")
+    assert phi == {None: (14.0, 16.0, 15.0), (42.0, 42.0, 0.6, True): (25.0, 27.0)}
+    assert source.endswith("results/pile-calibration")
+    import pandas as pd
+
+    from analysis.reports.reproduction import calibrate
+    ref = pd.DataFrame({"initial_slope_deg": 0.0, "lid_kg": 0.0, "material": [(26.6, 10.0, 0.0, False)] * 2
+                        + [(42.0, 42.0, 0.6, True)] * 2 + [(42.0, 10.0, 0.3, False)] * 2,
+                        "base_material": [True, True, False, False, False, False], "setting": list("aabbcc"),
+                        "wall_friction_deg": [10.0, 10.0, 42.0, 42.0, 10.0, 10.0],
+                        "calib_phi_from_ratio_deg": [13.0, 13.5, 22.0, 23.0, 30.0, 31.0]})
+    mats = calibrate(ref, phi, source)
+    assert [list(m["phi_values"]) for m in mats.values()] == [[14.0, 16.0, 15.0], [25.0, 27.0], [30.0, 31.0]]
+    assert [m["source"] for m in mats.values()][1:] == [source, "the first cycle of these runs"]
     (tmp_path / "bad.toml").write_text(text.replace('name = "reproduce-reduced"', 'name = "x"\ncalibration = "../up"'))
     with pytest.raises(StudyError, match=re.escape("calibration = '../up': must name a folder of <root>/results/")):
         load_study(tmp_path / "bad.toml")

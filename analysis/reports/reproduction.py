@@ -54,8 +54,9 @@ class Measured:
     missing: list
     projections: dict = field(default_factory=dict)   # label -> (runs, particle-steps)
     results: str = ""   # the folder of the result files the runs were read from
-    # phi (deg) of each seed of a calibration of the base pile apart from the runs, and its folder
-    calibration_phi_deg: tuple = ()
+    # phi (deg) of each seed of a calibration apart from the runs, by material (the runs' `material`
+    # value; None: the base's), and the folder they were read from
+    calibration_phi_deg: dict = field(default_factory=dict)
     calibration_source: str = ""
     # the base pile shaken in its box (the vibrated angle of repose), one row a run: seed,
     # beta_initial_deg, beta_steady_deg, speed (m per cycle); and their folder
@@ -134,18 +135,20 @@ def _beta_cyclic_sd(phi, phi_w, phi_se, theory) -> float:
         return float("nan")
 
 
-def calibrate(ref: pd.DataFrame, calibration_phi_deg=(), calibration_source: str = "") -> dict:
+def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibration_source: str = "") -> dict:
     """Per material: phi from the first cycle of its flat, free runs at the reference stroke
     (mean, SE and the seeds' values), phi_w the contact wall friction, Coulomb's prediction and
-    the uncertainty of beta_cyclic propagated from phi's. For the base material, the seeds of a
-    calibration of its own (`calibration_phi_deg`, read from `calibration_source`) replace the
-    runs' first cycles when given: more seeds of the same measurement, made before the runs."""
-    out = {}
+    the uncertainty of beta_cyclic propagated from phi's. Where a material has seeds of a
+    calibration of its own (`calibration_phi_deg[material]`, the base's also under None; read from
+    `calibration_source`), they replace the runs' first cycles: more seeds of the same measurement,
+    made apart from the runs."""
+    out, calibration = {}, calibration_phi_deg or {}
     flat = ref[(ref["initial_slope_deg"] == 0) & (ref["lid_kg"] == 0)]
     for material, g in flat.groupby("material", sort=False):
         is_base = bool(g["base_material"].iloc[0])
-        own = is_base and len(calibration_phi_deg) > 0
-        phi = pd.Series(calibration_phi_deg, dtype=float) if own else g["calib_phi_from_ratio_deg"].dropna()
+        seeds = calibration.get(material, ()) + (calibration.get(None, ()) if is_base else ())
+        own = len(seeds) > 0
+        phi = pd.Series(seeds, dtype=float) if own else g["calib_phi_from_ratio_deg"].dropna()
         phi_w = float(g["wall_friction_deg"].iloc[0])
         mean_phi = float(phi.mean()) if len(phi) else float("nan")
         theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None

@@ -43,7 +43,8 @@ def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool |
             failed.append({"seed": s.model.seed, "folder": str(folder), "reason": str(exc)})
     if not rows:
         raise EmbankmentError(f"no seed of {seeds} could be measured: {failed[0]['reason']}")
-    out = {"runs": rows, "seeds": seeds, "n": len(rows), "failed": failed}
+    # the scene (its first seed's) says which pile this calibrates, for a report that holds several
+    out = {"runs": rows, "seeds": seeds, "n": len(rows), "failed": failed, "scene": _variant(scene).to_dict()}
     for key in ("phi_from_ratio_deg", "phi_deg", "phi_w_deg", "ratio", "P_passive_rel", "P_active_rel"):
         values = np.array([r[key] for r in rows if r.get(key) is not None], float)
         values = values[np.isfinite(values)]

@@ -58,8 +58,14 @@ def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, sc
 
 
 def _material(scene) -> tuple:
-    m = scene.material
-    return (m.friction_deg, m.wall_friction_deg, m.rolling_friction, scene.bulldozer.rough_face)
+    """What makes a run's material its own: contact, wall and rolling friction, a rough face."""
+    return material_of(scene.to_dict())
+
+
+def material_of(scene: dict) -> tuple:
+    """`_material` of a scene as a dict (a result file's `scene`)."""
+    m, b = scene["material"], scene["bulldozer"]
+    return (m["friction_deg"], m["wall_friction_deg"], m["rolling_friction"], b["rough_face"])
 
 
 def roles(study: Study) -> pd.DataFrame:
@@ -151,19 +157,24 @@ def collect(study: Study, root=DEFAULT_ROOT):
                     calibration_source=source, repose=repose, repose_source=repose_source)
 
 
-def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[tuple[float, ...], str]:
-    """phi (deg) of each seed of the study's own calibration (`calibration` in the study file:
-    `<root>/results/<name>/seeds-*.json`, written by `embankment calibrate --json`), and where
-    they were read from; () and "" for a study without one."""
+def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, str]:
+    """phi (deg) of each seed of the study's own calibrations (`calibration` in the study file:
+    `<root>/results/<name>/seeds-*.json`, written by `embankment calibrate --json`) by the material
+    they calibrate (`material_of` their `scene`; None for a file without one: the base pile's), and
+    where they were read from; ({}, "") for a study without one."""
     if study.calibration is None:
-        return (), ""
+        return {}, ""
     folder = Path(root) / RESULTS_DIR / study.calibration
     files = sorted(folder.glob("seeds-*.json"))
     if not files:
         raise FileNotFoundError(f"study {study.name}: calibration = {study.calibration!r} names {folder}, "
                                 "which holds no seeds-*.json (embankment calibrate ... --json)")
-    phi = tuple(float(r["phi_from_ratio_deg"]) for f in files for r in json.loads(f.read_text())["runs"]
-                if r.get("phi_from_ratio_deg") is not None)
+    phi: dict = {}
+    for f in files:
+        data = json.loads(f.read_text())
+        key = material_of(data["scene"]) if "scene" in data else None
+        phi[key] = phi.get(key, ()) + tuple(float(r["phi_from_ratio_deg"]) for r in data["runs"]
+                                            if r.get("phi_from_ratio_deg") is not None)
     return phi, _display(folder)
 
 
