@@ -380,7 +380,7 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list
     for slope, g in starts.groupby("initial_slope_deg"):
         b = g["beta_steady_deg"].dropna()
         label = "flat" if slope == 0 else f"{slope:g} deg"
-        name = f"the vibrated repose angle ({v.mean():.1f} deg)"
+        name = f"the vibrated repose angle at the wall's x(t) ({v.mean():.1f} deg)"
         if len(b) < 2 or len(v) < 2:
             parts.append(f"{label} start {b.mean() - v.mean():+.1f} deg (n = {len(b)} and {len(v)}: not settled)")
             tests.append({"alternative": name, "start": slope, "values": b, "difference": float(b.mean() - v.mean()),
@@ -688,6 +688,11 @@ def _scaling_answers(doc: "Doc", sweep: pd.DataFrame, fits: dict, d_fit: dict, p
         decided.append(ok)
         if not ok:
             closes.append(f"{name}, over all strokes: {close_exponent(sweep['amplitude_m'], sweep[q], core)}")
+    layers = [f"{name} ~ x0^{_exponent_decision(power_law(sweep['amplitude_m'], sweep[q]), (1, 2))[0]}"
+              for q, name in (("flux_wall", "down the wall"), ("flux_surface", "down the free surface"),
+                              ("flux_band", "up the band")) if q in sweep and sweep[q].notna().sum() >= 3]
+    if layers:
+        words.append("the boundary layers' fluxes (not part of the verdict): " + ", ".join(layers))
     pairs = [(strokes[0], strokes[1])] + ([(strokes[-2], strokes[-1])] if len(strokes) > 2 else [])
     for lo, hi in pairs:
         pair = sweep[sweep["amplitude_m"].isin((lo, hi))]
