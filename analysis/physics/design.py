@@ -101,6 +101,7 @@ def runs_against_theory(sd: float, theory_sd: float, delta: float, *, alpha: flo
     limit = abs(delta) / theory_sd if theory_sd > 0 else math.inf
     if stats.norm.sf(z - limit) + stats.norm.cdf(-z - limit) < power:
         return None
+
     def reaches(n):
         dof = n - 1
         nc = abs(delta) / math.sqrt(sd ** 2 / n + theory_sd ** 2)

@@ -22,7 +22,8 @@ def configure(p) -> None:
     which = p.add_mutually_exclusive_group()
     which.add_argument("--scale", choices=SCALES, default="small",
                        help="small: a few hundred grains, under an hour on 2 cores (default); "
-                            "paper: the paper's geometry, sized for a cluster")
+                            "campaign: the runs that answer the paper's open questions (about 15 "
+                            "core-hours, docs/reproduction.md); paper: the paper's geometry, sized for a cluster")
     which.add_argument("--study", type=Path, help="a reproduction study file of your own instead")
     p.add_argument("--report", type=Path, default=None,
                    help="the Markdown report; figures go to figures/<report name>/ beside it "
