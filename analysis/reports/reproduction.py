@@ -325,7 +325,9 @@ def _shaken_by_acceleration(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> N
         own_gamma = float(gamma(starts["amplitude_m"].iloc[0], starts["period_s"].iloc[0]))
         reach = (f" Coulomb's line meets the bulldozed steady slope ({bulldozed.mean():.1f} deg, every start) at "
                  f"Gamma = tan(phi_s - beta) = {need:.2f}, {need / own_gamma:.1f} times the wall's own {own_gamma:.3f}.")
-    doc.p("The same settled piles shaken harder: every run of the shaken study by the peak acceleration of its "
+    doc.p("The same seeds' piles shaken harder (at another period the timestep, a whole fraction of the half cycle, "
+          "differs a little, and so does each settled pile: "
+          "compare the slopes after settling): every run of the shaken study by the peak acceleration of its "
           "box. Coulomb's sliding block says a slope beta under a horizontal Gamma g toward its foot slides once "
           "beta + atan(Gamma) exceeds the pile's friction angle phi_s, so a pile shaken beyond what it holds "
           "relaxes to phi_s - atan(Gamma); phi_s of each pile (seed) is its steady slope at the wall's own "
