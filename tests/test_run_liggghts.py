@@ -147,8 +147,11 @@ def test_ctrl_c_stops_liggghts_marks_the_run_and_a_rerun_finishes(tiny_dict, tmp
     scene_file = tmp_path / "scene.toml"
     scene_file.write_text(_toml(data))
     run = tmp_path / "run"
+    # SIGINT as a terminal gives it: a child inherits an ignored SIGINT, and an earlier test of this
+    # pytest process may have left it ignored (the run then, rightly, ignores it too)
     proc = subprocess.Popen([sys.executable, "-m", "liggghts_driver.cli", "run", str(scene_file), "--out", str(run),
-                             "--no-post"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--no-post"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     for _ in range(400):
         if (run / "liggghts.pid").exists() and "stage=cycles" in _read(run / "screen.txt"):
             break
