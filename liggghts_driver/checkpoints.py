@@ -126,6 +126,11 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
         raise InvalidInput(f"{directory}: the finished run has no checkpoint at its last cycle to extend from "
                            "(it was run before checkpoints existed, or they were removed); use --force to run "
                            f"{new_cycles} cycles from the start")
+    beyond = [step for step in kept(directory) if step >= d.cycle_steps]
+    if beyond:   # starting again would discard a run that already got further than asked
+        raise InvalidInput(f"{directory} holds an unfinished run with a checkpoint at cycle {max(beyond) // spc}: "
+                           f"[bulldozer] cycles = {new_cycles} cannot shorten it (resume it with at least "
+                           f"{max(beyond) // spc + 1} cycles, or --from-scratch to discard it)")
     return Plan(note="started from scratch: no usable checkpoint" if kept(directory) else None)
 
 

@@ -13,7 +13,13 @@ def test_a_one_sample_test_of_one_sd_needs_ten_runs_and_two_ensembles_seventeen_
     # the textbook values for alpha = 0.05 two-sided, power 0.8, effect size 1 (d = delta / sd)
     assert runs_for_difference(2.0, 2.0) == 10
     assert runs_for_difference(2.0, 2.0, two_sample=True) == 17
-    assert runs_for_difference(1.0, 10.0) == 2      # never fewer than two: no interval from one run
+    assert runs_for_difference(1.0, 10.0) == 3      # 2 runs (1 dof) reach only 0.73 even at 10 SDs
+    assert runs_for_difference(1.0, 100.0) == 2     # never fewer than two: no interval from one run
+    from statsmodels.stats.power import TTestIndPower, TTestPower
+    for sd, delta, two in ((2.0, 1.0, False), (1.0, 0.3, True), (0.4, 0.1, True)):
+        n = runs_for_difference(sd, delta, two_sample=two)
+        solver = TTestIndPower() if two else TTestPower()
+        assert solver.power(delta / sd, n, 0.05) >= 0.8 > solver.power(delta / sd, n - 1, 0.05)
     assert runs_for_difference(1.0, 0.5) > runs_for_difference(1.0, 1.0)
 
 

@@ -211,6 +211,18 @@ def test_extending_refuses_fewer_cycles_or_another_scene(finished):
         run_scene(other, run, progress=False)
 
 
+def test_an_unfinished_run_that_got_further_than_asked_is_refused_not_started_again(tiny_dict, tmp_path):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 4}))
+    d = derive(scene)
+    old = {"status": "interrupted", "scene": scene.to_dict()}
+    # an extension to 6 cycles interrupted after its checkpoint at cycle 5; asked now for 4
+    (tmp_path / f"checkpoint.{5 * d.cycle_steps // 4}.restart").write_bytes(b"x")
+    with pytest.raises(InvalidInput, match=r"checkpoint at cycle 5: \[bulldozer\] cycles = 4 cannot shorten it "
+                                           r"\(resume it with at least 6 cycles, or --from-scratch"):
+        ck.plan_run(scene, d, tmp_path, old)
+    assert ck.plan_run(scene, d, tmp_path, old, from_scratch=True).mode == "fresh"
+
+
 @pytest.mark.liggghts
 def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp_path):
     import shutil

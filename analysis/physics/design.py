@@ -4,7 +4,7 @@ Every function takes the run-to-run spread a study has measured and returns the 
 two-sided test at level `alpha` to tell the alternatives apart with probability `power`:
 
 - `runs_for_difference`: an ensemble mean against a theory value (one-sample t) or two ensembles
-  against each other (two-sample t, equal sizes), through statsmodels' power classes;
+  against each other (two-sample t, equal sizes): the noncentral t of statsmodels' power classes;
 - `exponent_power` and `runs_for_exponent`: the exponent of a power law y ~ x^b fitted by least
   squares to log y against log x with the same number of runs at each x, where the per-run scatter
   of log y is `sd_log`; the t statistic of the slope follows a noncentral t (scipy).
@@ -15,7 +15,6 @@ import math
 
 import numpy as np
 from scipy import stats
-from statsmodels.stats.power import TTestIndPower, TTestPower
 
 from analysis.errors import InvalidParameter
 
@@ -34,11 +33,37 @@ def runs_for_difference(sd: float, delta: float, *, two_sample: bool = False, al
     _positive("sd", sd)
     _positive("delta", delta)
     effect = abs(delta) / sd
-    solver = TTestIndPower() if two_sample else TTestPower()
-    if solver.power(effect, 2, alpha, alternative="two-sided") >= power:
-        return 2   # the root lies below 2, where the solver does not look
-    n = solver.solve_power(effect_size=effect, alpha=alpha, power=power, alternative="two-sided")
-    return max(2, math.ceil(float(np.squeeze(n)) - 1e-9))
+
+    def reaches(k):
+        # the noncentral t of statsmodels' TTestPower / TTestIndPower (equal sizes), from scipy
+        # directly: statsmodels returns NaN where the noncentrality is large
+        dof, nc = (2 * k - 2, effect * math.sqrt(k / 2)) if two_sample else (k - 1, effect * math.sqrt(k))
+        crit = stats.t.ppf(1 - alpha / 2, dof)
+        return stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc) >= power
+
+    n = _fewest(reaches)
+    if n is None:
+        raise InvalidParameter("delta", delta, f"cannot be resolved with at most {MAX_RUNS} runs per ensemble at "
+                               f"sd = {sd:g}")
+    return n
+
+
+def _fewest(reaches) -> int | None:
+    """The fewest n in [2, MAX_RUNS] for which `reaches(n)` holds (it must be monotone in n):
+    doubling, then bisection; None if none does. (statsmodels' root finder gives NaN for roots
+    below 2 and far above its bracket.)"""
+    hi = 2
+    while not reaches(hi):
+        if hi >= MAX_RUNS:
+            return None
+        hi = min(2 * hi, MAX_RUNS)
+    lo = max(2, hi // 2)
+    if reaches(lo):
+        return lo
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if reaches(mid) else (mid, hi)
+    return hi
 
 
 def exponent_power(sd_log: float, x, runs_per_x: int, delta: float, alpha: float = 0.05) -> float:
@@ -108,15 +133,4 @@ def runs_against_theory(sd: float, theory_sd: float, delta: float, *, alpha: flo
         crit = stats.t.ppf(1 - alpha / 2, dof)
         return stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc) >= power
 
-    hi = 2   # the power grows with n: double until it reaches, then bisect
-    while not reaches(hi):
-        if hi >= MAX_RUNS:
-            return None
-        hi = min(2 * hi, MAX_RUNS)
-    lo = max(2, hi // 2)
-    if reaches(lo):
-        return lo
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        lo, hi = (lo, mid) if reaches(mid) else (mid, hi)
-    return hi
+    return _fewest(reaches)

@@ -68,7 +68,10 @@ def close_difference(groups, delta: float, core_s_per_run: float, *, ensembles: 
     sd, dof = pooled_sd(groups)
     if not (np.isfinite(sd) and sd > 0 and np.isfinite(delta) and delta != 0):
         return "no spread measured to plan from (2 runs on each side first)"
-    n = runs_for_difference(sd, abs(delta), two_sample=True)
+    try:
+        n = runs_for_difference(sd, abs(delta), two_sample=True)
+    except ValueError:
+        return f"more than {MAX_RUNS} runs per ensemble: {abs(delta):.2g} is far inside the pooled SD {sd:.2g}"
     return (f"to resolve {abs(delta):.2g} at the pooled SD {sd:.2g} ({dof} dof): "
             + cost(n, ensembles, core_s_per_run, sum(min(len(g), n) for g in groups)))
 
