@@ -572,3 +572,22 @@ def test_a_study_with_an_unreachable_scheduler_fails_with_a_message(tmp_path):
     assert proc.returncode == 1, err
     assert err.strip().count("\n") == 0 and "tcp://127.0.0.1:9" in err, err
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").rglob(MANIFEST))
+
+
+def test_a_sigterm_that_a_library_turned_into_another_error_still_ends_as_terminated(monkeypatch, capsys):
+    # h5py raises a TypeError of its own when the SIGTERM handler's exception interrupts its type
+    # conversion: the command was terminated all the same, and says so with its exit code
+    import liggghts_driver.cli as cli
+    from liggghts_driver.cli import ingest as cli_ingest
+
+    def converted(args):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+        except KeyboardInterrupt:
+            raise TypeError("Operation not defined for data type class") from None
+        return 0
+
+    monkeypatch.setattr(cli_ingest, "main", converted)
+    assert cli.main(["ingest", "anything"]) == 130
+    assert "terminated (SIGTERM)" in capsys.readouterr().err

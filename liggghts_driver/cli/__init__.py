@@ -47,8 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     ignored: list = []
     hook, sys.unraisablehook = sys.unraisablehook, ignored.append
     excepthook, sys.excepthook = sys.excepthook, lambda *exc_info: ignored.append(None)
+    term = _sigterm_as_interrupt()
     try:
-        with _sigterm_as_interrupt() as term:
+        with term:
             code = int(args._main(args) or 0)
         if term.received:  # raised where it could not stop the command (inside a finaliser)
             raise _Terminated
@@ -57,6 +58,10 @@ def main(argv: list[str] | None = None) -> int:
                 hook(unraisable)
         return code
     except BaseException as exc:  # the one place where a failure becomes a message and a code
+        if term.received and not isinstance(exc, _Terminated):
+            # raised inside a library's callback (h5py's type conversion), SIGTERM surfaces as the
+            # error the library made of it: the command was still terminated
+            exc = _Terminated()
         message, code = describe(exc)
         if code is None:
             raise
@@ -79,6 +84,8 @@ class _Terminated(KeyboardInterrupt):
 
 
 class _sigterm_as_interrupt:
+    received = False
+
     def __enter__(self):
         self.previous, self.received = None, False
         if threading.current_thread() is threading.main_thread():
