@@ -38,14 +38,19 @@ def runs_for_difference(sd: float, delta: float, *, two_sample: bool = False, al
         # the noncentral t of statsmodels' TTestPower / TTestIndPower (equal sizes), from scipy
         # directly: statsmodels returns NaN where the noncentrality is large
         dof, nc = (2 * k - 2, effect * math.sqrt(k / 2)) if two_sample else (k - 1, effect * math.sqrt(k))
-        crit = stats.t.ppf(1 - alpha / 2, dof)
-        return stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc) >= power
+        return _two_sided_power(nc, dof, alpha) >= power
 
     n = _fewest(reaches)
     if n is None:
         raise InvalidParameter("delta", delta, f"cannot be resolved with at most {MAX_RUNS} runs per ensemble at "
                                f"sd = {sd:g}")
     return n
+
+
+def _two_sided_power(nc: float, dof: int, alpha: float) -> float:
+    """Power of a two-sided t-test at `alpha` whose statistic is noncentral t (`nc`, `dof`)."""
+    crit = stats.t.ppf(1 - alpha / 2, dof)
+    return float(stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc))
 
 
 def _fewest(reaches) -> int | None:
@@ -82,9 +87,7 @@ def exponent_power(sd_log: float, x, runs_per_x: int, delta: float, alpha: float
     if dof < 1:
         return 0.0
     se = sd_log / math.sqrt(float(np.sum((xs - xs.mean()) ** 2)))
-    crit = stats.t.ppf(1 - alpha / 2, dof)
-    nc = abs(delta) / se
-    return float(stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc))
+    return _two_sided_power(abs(delta) / se, dof, alpha)
 
 
 def runs_for_exponent(sd_log: float, x, delta: float, *, alpha: float = 0.05, power: float = 0.8) -> int:
@@ -128,9 +131,6 @@ def runs_against_theory(sd: float, theory_sd: float, delta: float, *, alpha: flo
         return None
 
     def reaches(n):
-        dof = n - 1
-        nc = abs(delta) / math.sqrt(sd ** 2 / n + theory_sd ** 2)
-        crit = stats.t.ppf(1 - alpha / 2, dof)
-        return stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc) >= power
+        return _two_sided_power(abs(delta) / math.sqrt(sd ** 2 / n + theory_sd ** 2), n - 1, alpha) >= power
 
     return _fewest(reaches)

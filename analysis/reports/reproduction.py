@@ -705,15 +705,15 @@ def _scaling_answers(doc: "Doc", sweep: pd.DataFrame, fits: dict, d_fit: dict, p
     doc.answer(Answer("2. Convection against stroke: exponent 2 (small strokes) or 1?", "; ".join(words),
                       f"t on the slope of a least-squares line through log x0, log y, one point a run; n = {n} "
                       f"runs at {', '.join(f'{a * 1e3:g}' for a in strokes)} mm", all(decided), "; ".join(closes)))
+    d_text, d_ok = _exponent_decision(d_fit, (1, 2))
     if pe_fit is not None:
         text, ok = _exponent_decision(pe_fit, (0, 1))
         closes = "" if ok else close_exponent(sweep["amplitude_m"], sweep["peclet_flowing"], core)
         answer = f"Peclet number in the flow ~ x0^{text}"
     else:
-        text, ok = _exponent_decision(d_fit, (1, 2))
+        ok = d_ok
         closes = "" if ok else close_exponent(sweep["speed"], sweep["D_xx"], core)
-        answer = f"D_xx ~ speed^{text} (D over the whole pile: the flow's own D not measured)"
-    d_text, _ = _exponent_decision(d_fit, (1, 2))
+        answer = f"D_xx ~ speed^{d_text} (D over the whole pile: the flow's own D not measured)"
     doc.answer(Answer("3. Diffusion against convection: does the Peclet number grow with the stroke?",
                       answer + (f"; over the whole pile D_xx ~ speed^{d_text}" if pe_fit is not None else ""),
                       f"t on the slope of the log-log fit over the sweep's runs (n = {n} per stroke)", ok, closes))
@@ -772,10 +772,11 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list) -> N
     runs per ensemble to resolve the flux shares."""
     if not compared:
         return
-    words, closes, settled = [], [], False
+    words, closes, settled, sides = [], [], False, []
     for c in compared:
         high = c["high"]
         edge, p_edge, side = _domain_edge(high)
+        sides.append(side)
         text = (f"{high['setting']}: 2 phi + phi_w = {edge:.0f} deg ({side}"
                 + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
         if c["flux"] is not None:
@@ -794,7 +795,7 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list) -> N
             closes.append(f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
                           f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs {need} one-cycle "
                           "calibration seeds (or a rougher setting farther outside)")
-    if not any(_domain_edge(c["high"])[2] == "outside the domain" for c in compared):
+    if "outside the domain" not in sides:
         closes.insert(0, "a setting known (at 95%) to lie outside the domain of the cyclic solution: none measured yet")
     doc.answer(Answer("4. Bulk flow where the theory has no cyclic solution?", "; ".join(words),
                       "the side of 2 phi + phi_w = 90 deg by t on phi's seeds; bulk share of the circulation "
