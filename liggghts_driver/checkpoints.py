@@ -49,13 +49,11 @@ _CHECKPOINT_RE = re.compile(r"^checkpoint\.(\d+)\.restart$")
 @dataclass(frozen=True)
 class Plan:
     """How a run goes: `fresh` from the fill, `resume` an unfinished run or `extend` a finished one
-    from the checkpoint at `step` of the cyclic stage (cycle `cycle`); `note` says why a run that
-    could not go on from a checkpoint starts fresh."""
+    from the checkpoint at `step` of the cyclic stage (cycle `cycle`)."""
 
     mode: str = "fresh"
     step: int = 0
     cycle: int = 0
-    note: str | None = None
 
     @property
     def goes_on(self) -> bool:
@@ -98,8 +96,10 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
 
     An unfinished run (failed, interrupted, or running in a process that is gone) of the same
     scene resumes from its last good checkpoint; a finished one asked for more cycles, the rest of
-    the scene unchanged, is extended from its end. Everything else starts fresh (`note` says why
-    when a checkpoint could not be used); a finished run is left to the caller.
+    the scene unchanged, is extended from its end. An unfinished run that cannot go on (its checkpoints
+    lie beyond the cycles asked, its dumps do not reach them, or they were written for another scene)
+    is refused rather than discarded; everything else starts fresh; a finished run is left to the
+    caller.
     """
     if old is None or from_scratch:
         return Plan()
@@ -115,7 +115,10 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
             raise InvalidInput(f"{directory} holds a finished run of {old_cycles} cycles: [bulldozer] cycles = "
                                f"{new_cycles} cannot shorten it (use --force to run it again, or another --out)")
     if not same_rest:
-        return Plan(note="started from scratch: the scene differs from the one its checkpoints were written for")
+        if kept(directory):
+            raise InvalidInput(f"{directory} holds an unfinished run of a different scene, with checkpoints: "
+                               "resuming it would mix two scenes; --from-scratch discards it and starts this one")
+        return Plan()
     spc = steps_per_cycle(d)
     for step in reversed(kept(directory)):
         if step % spc or step >= d.cycle_steps:
@@ -131,7 +134,11 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
         raise InvalidInput(f"{directory} holds an unfinished run with a checkpoint at cycle {max(beyond) // spc}: "
                            f"[bulldozer] cycles = {new_cycles} cannot shorten it (resume it with at least "
                            f"{max(beyond) // spc + 1} cycles, or --from-scratch to discard it)")
-    return Plan(note="started from scratch: no usable checkpoint" if kept(directory) else None)
+    if kept(directory):   # its dumps do not reach any checkpoint: starting again would discard them
+        raise InvalidInput(f"{directory} holds an unfinished run whose checkpoints (at cycle "
+                           f"{', '.join(str(s // spc) for s in kept(directory))}) its dumps and force series do not "
+                           "reach, so it cannot resume; --from-scratch discards it and starts again")
+    return Plan()
 
 
 def _series_files(scene) -> list[tuple[str, str]]:

@@ -400,7 +400,7 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
         "packing_source": str(packing) if packing is not None else None,
         "resumed_from_cycle": plan.cycle if plan.mode == "resume" else None,
         "extended_from_cycle": plan.cycle if plan.mode == "extend" else None,
-        "start_note": plan.note, "checkpoints": checkpoints.record(directory, d),
+        "checkpoints": checkpoints.record(directory, d),
     }
     steady = (old or {}).get("until_steady")
     if plan.goes_on and steady and not steady.get("stopped"):

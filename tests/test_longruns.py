@@ -211,16 +211,27 @@ def test_extending_refuses_fewer_cycles_or_another_scene(finished):
         run_scene(other, run, progress=False)
 
 
-def test_an_unfinished_run_that_got_further_than_asked_is_refused_not_started_again(tiny_dict, tmp_path):
+@pytest.mark.parametrize("status, checkpoint_cycle, match, other", [
+    # an extension to 6 cycles interrupted after its checkpoint at cycle 5; asked now for 4
+    ("interrupted", 5, r"checkpoint at cycle 5: \[bulldozer\] cycles = 4 cannot shorten it "
+                       r"\(resume it with at least 6 cycles, or --from-scratch", {}),
+    # a checkpoint at cycle 2 whose dumps and force series are missing (removed, or never flushed)
+    ("failed", 2, r"unfinished run whose checkpoints \(at cycle 2\) its dumps and force series do not reach"
+                  r".*--from-scratch discards it", {}),
+    # checkpoints written for another stroke
+    ("interrupted", 2, r"unfinished run of a different scene, with checkpoints.*--from-scratch discards it",
+     {"bulldozer.amplitude_m": 0.004}),
+])
+def test_an_unfinished_run_that_cannot_go_on_is_refused_not_started_again(tiny_dict, tmp_path, status,
+                                                                           checkpoint_cycle, match, other):
     scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 4}))
     d = derive(scene)
-    old = {"status": "interrupted", "scene": scene.to_dict()}
-    # an extension to 6 cycles interrupted after its checkpoint at cycle 5; asked now for 4
-    (tmp_path / f"checkpoint.{5 * d.cycle_steps // 4}.restart").write_bytes(b"x")
-    with pytest.raises(InvalidInput, match=r"checkpoint at cycle 5: \[bulldozer\] cycles = 4 cannot shorten it "
-                                           r"\(resume it with at least 6 cycles, or --from-scratch"):
+    old = {"status": status, "scene": scene_from_dict(apply_overrides(scene.to_dict(), other)).to_dict()}
+    (tmp_path / f"checkpoint.{checkpoint_cycle * d.cycle_steps // 4}.restart").write_bytes(b"x")
+    with pytest.raises(InvalidInput, match=match):
         ck.plan_run(scene, d, tmp_path, old)
     assert ck.plan_run(scene, d, tmp_path, old, from_scratch=True).mode == "fresh"
+    assert ck.plan_run(scene, d, tmp_path / "empty", old).mode == "fresh"  # killed before its first checkpoint
 
 
 @pytest.mark.liggghts
