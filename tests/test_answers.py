@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from analysis.physics.design import runs_for_difference, runs_for_exponent
 from analysis.reports.answers import Answer, close_against_theory, close_difference, close_exponent, cost
@@ -111,3 +112,32 @@ def test_the_answers_stand_before_the_summary_and_in_the_json(tmp_path):
     assert "| 5. Lid | none | Welch | open | 7 runs per ensemble |" in text
     summary = json.loads((tmp_path / "r.json").read_text())
     assert [a["settled"] for a in summary["answers"]] == [True, False]
+
+
+def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cyclic_and_its_box_bounds_the_starts(
+        tmp_path):
+    from analysis.physics.coulomb import predict
+    from analysis.reports.reproduction import _second_regime
+
+    starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
+    strong = pd.DataFrame({"run_id": ["s1", "s2", "s3"], "beta_steady_deg": [18.0, 19.0, 17.0], "drive": "wall",
+                           "lid_kg": 0.0, "h0_nominal_m": 0.1, "length_m": 0.44, "steady_from_cycle": 10})
+    per_cycle = {r: {"beta_deg": pd.Series(17.0 + 0.1 * np.arange(20), index=np.arange(20))} for r in strong["run_id"]}
+    theory = predict(26.0, 10.0)
+    materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0)},
+                 "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "theory": theory,
+                            "beta_cyclic_sd": 0.5, "runs": strong}}
+    ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
+    words, close = _second_regime(ctx)
+    p = stats.ttest_1samp([18.0, 19.0, 17.0], theory["beta_cyclic_deg"]).pvalue  # with a theory SD of 0.5: larger
+    assert f"strong (phi 26.0 deg): flat start 18 +/- 2.5 (n = 3) deg against its beta_cyclic " \
+           f"{theory['beta_cyclic_deg']:.1f} +/- 0.5, p = " in words
+    assert float(words.split("p = ")[1].split(" ")[0]) > p
+    assert "drifting 0.1 +/- 0 (n = 3) deg/cycle" in words   # the prescribed 0.1 deg a cycle over the window
+    # h0 - (L/2) tan(beta) = 0 at atan(2 h0 / L) = 24.4 deg
+    assert "holds no equal-mass start steeper than 24.4 deg" in close
+    doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+    _slope_answer(doc, ctx, starts, _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, 0.2)]))
+    (a,) = doc.answers
+    assert "the second friction regime, flat starts only: strong" in a.answer
+    assert "a second friction regime's sloped starts: none measured; strong: its box" in a.closes

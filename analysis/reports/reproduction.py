@@ -455,13 +455,49 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
                       "`bulldozer.drive = \"box\"`, named by the study file's `repose`)")
     others = ctx.ref[~ctx.ref["base_material"] & (ctx.ref["initial_slope_deg"] > 0)]
     if others.empty:
-        closes.append("a second friction regime: no sloped start measured outside the base material (the "
-                      "regime's starts at its own beta_cyclic and steeper, with as many runs per start)")
+        words, close = _second_regime(ctx)
+        answer += words
+        closes.append(close)
     doc.answer(Answer("1. Slope selection: beta_cyclic, the repose angle or the vibrated one?", answer,
                       "each start's ensemble against beta_cyclic and phi with their uncertainty (t, n - 1 dof), "
                       "against the shaken pile by Welch's t (paired where they are the same piles); "
                       f"n = {'/'.join(str(len(g)) for _, g in starts.groupby('initial_slope_deg'))} per start",
                       settled, "; ".join(closes)))
+
+
+def _second_regime(ctx: Context) -> tuple[str, str]:
+    """Question 1 in the other friction regimes, where only flat starts were run: (their steady
+    slopes against their own beta_cyclic, for the answer; why no sloped start was run and what
+    it would take, for what would close it). An equal-mass start pivoted at L/2 meets the wall at
+    h0 - (L/2) tan(beta), so in a box of length L no such start is steeper than atan(2 h0 / L)."""
+    words, closes = [], []
+    for mat in ctx.materials.values():
+        t = mat["theory"]
+        if mat["is_base"] or t is None or t["cyclic_reason"]:
+            continue
+        g = mat["runs"]
+        g = g[(g["drive"] == "wall") & (g["lid_kg"] == 0)]
+        v, beta_c, sd = g["beta_steady_deg"].dropna(), t["beta_cyclic_deg"], mat["beta_cyclic_sd"]
+        if v.empty:
+            continue
+        test = (f", p = {compare_to_theory(v, beta_c, sd).p_value:.2g}" if len(v) > 1 and np.isfinite(sd) else
+                ", untested: phi's interval reaches where no cyclic solution exists" if len(v) > 1 else "")
+        drift = slope_drift(ctx.per_cycle, g).dropna()
+        words.append(f"{mat['setting']} (phi {mat['phi']:.1f} deg): flat start {_pm(v)} deg against its beta_cyclic "
+                     f"{beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test
+                     + (f" (drifting {_pm(drift)} deg/cycle over its window)" if len(drift) else ""))
+        h0, length = float(g["h0_nominal_m"].iloc[0]), float(g["length_m"].iloc[0])
+        steepest = math.degrees(math.atan(2 * h0 / length))
+        closes.append(f"{mat['setting']}: its box ({length:g} m, for its cyclic wedge) holds no equal-mass start "
+                      f"steeper than {steepest:.1f} deg (the surface would meet the floor at the wall), against its "
+                      f"beta_cyclic {beta_c:.1f}; the box grows with h0, so starts at and above it need an equal-mass "
+                      "surface pivoted nearer the wall than L/2 (`geometry.initial_slope_pivot` offers L/2 and the "
+                      "wall, which adds grains)")
+    if not words:
+        return "", ("a second friction regime: no sloped start measured outside the base material (the regime's "
+                    "starts at its own beta_cyclic and steeper, with as many runs per start)")
+    return ("; the second friction regime, flat starts only: " + "; ".join(words),
+            "a second friction regime's sloped starts: none measured; " + "; ".join(closes))
 
 
 def hardening_section(doc: "Doc", ctx: Context) -> None:
