@@ -19,8 +19,9 @@ import pandas as pd
 
 from analysis.io.atomic import write_text_atomic
 from analysis.physics.statistics import t_interval
+from analysis.reports.lid import OBSERVABLES
+from analysis.reports.localisation import slope_drift
 from analysis.reports.records import from_record
-from analysis.reports.reproduction import OBSERVABLES, slope_drift
 from liggghts_driver.flows.reproduce import roles
 from liggghts_driver.study import load_study, study_records
 from liggghts_driver.study.results import core_s_all_attempts
@@ -28,7 +29,7 @@ from liggghts_driver.study.results import core_s_all_attempts
 STUDIES = Path("liggghts_driver/flows/studies")
 DOC = Path("docs/campaign-scale-check.md")
 STROKE_M = 0.02
-# the observables compared (names, units and scales: analysis.reports.reproduction.OBSERVABLES)
+# the observables compared (names, units and scales: analysis.reports.lid.OBSERVABLES)
 COMPARED = ("n_cycles", "beta_steady_deg", "alpha_push_deg", "alpha_pull_deg", "P_max_rel_steady", "speed",
             "roll_flux", "flux_wall", "flux_surface", "flux_band", "bulk_flux_share", "D_xx", "peclet_flowing")
 

@@ -11,7 +11,10 @@ from scipy import stats
 
 from analysis.physics.design import runs_for_difference, runs_for_exponent
 from analysis.reports.answers import Answer, close_against_theory, close_difference, close_exponent, cost
-from analysis.reports.reproduction import SUMMARY_MARK, Context, Doc, Measured, _exponent_decision, _slope_answer
+from analysis.reports.context import Context, Measured
+from analysis.reports.document import SUMMARY_MARK, Doc
+from analysis.reports.scaling import _exponent_decision
+from analysis.reports.slope import _slope_answer
 
 
 def test_what_closes_a_difference_is_the_two_sample_runs_at_the_pooled_spread_and_their_cost():
@@ -63,7 +66,7 @@ def _starts(betas_by_start):
 
 
 def _tests(starts, targets):
-    from analysis.reports.reproduction import _theory_test
+    from analysis.reports.slope import _theory_test
 
     return [_theory_test(name, s, g["beta_steady_deg"], t, sd) for name, t, sd in targets
             for s, g in starts.groupby("initial_slope_deg")]
@@ -117,7 +120,7 @@ def test_the_answers_stand_before_the_summary_and_in_the_json(tmp_path):
 def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cyclic_and_its_box_bounds_the_starts(
         tmp_path):
     from analysis.physics.coulomb import predict
-    from analysis.reports.reproduction import _second_regime
+    from analysis.reports.slope import _second_regime
 
     starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
     strong = pd.DataFrame({"run_id": ["s1", "s2", "s3"], "beta_steady_deg": [18.0, 19.0, 17.0], "drive": "wall",

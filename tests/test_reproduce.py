@@ -188,7 +188,8 @@ def test_a_report_with_no_finished_run_says_so(tmp_path):
 def test_the_runs_table_gives_each_settings_median_band_inertial_number(tmp_path):
     import pandas as pd
 
-    from analysis.reports.reproduction import Doc, Measured
+    from analysis.reports.context import Measured
+    from analysis.reports.document import Doc
 
     runs = pd.DataFrame({"setting": ["a", "a", "a", "b"], "n_grains": [500] * 4, "n_cycles": [8] * 4,
                          "steady_from_cycle": [4] * 4, "wall_s": [60.0] * 4,
@@ -243,7 +244,7 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 def test_the_slope_drift_is_the_trend_of_the_window_only():
     import pandas as pd
 
-    from analysis.reports.reproduction import slope_drift
+    from analysis.reports.localisation import slope_drift
 
     rng = np.random.default_rng(3)
     cycles = np.arange(21)
@@ -261,7 +262,7 @@ def test_the_slope_drift_is_the_trend_of_the_window_only():
 def test_the_lid_comparison_recovers_a_prescribed_ratio_and_difference():
     import pandas as pd
 
-    from analysis.reports.reproduction import lid_comparison
+    from analysis.reports.lid import lid_comparison
 
     rng = np.random.default_rng(7)
     n = 40
@@ -309,7 +310,7 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
     assert source.endswith("results/pile-calibration")
     import pandas as pd
 
-    from analysis.reports.reproduction import calibrate
+    from analysis.reports.context import calibrate
     ref = pd.DataFrame({"initial_slope_deg": 0.0, "lid_kg": 0.0, "material": [(26.6, 10.0, 0.0, False)] * 2
                         + [(42.0, 42.0, 0.6, True)] * 2 + [(42.0, 10.0, 0.3, False)] * 2,
                         "base_material": [True, True, False, False, False, False], "setting": list("aabbcc"),
@@ -326,7 +327,9 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
 def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_it(tmp_path):
     import pandas as pd
 
-    from analysis.reports.reproduction import Context, Doc, Measured, _vibrated_repose
+    from analysis.reports.context import Context, Measured
+    from analysis.reports.document import Doc
+    from analysis.reports.slope import _vibrated_repose
     from liggghts_driver.flows.reproduce import repose_runs
 
     text = REDUCED.read_text().replace('base = "reduced-base.toml"', f'base = "{REDUCED.parent / "reduced-base.toml"}"')
@@ -397,7 +400,9 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
 def test_the_shaken_piles_slope_is_set_against_coulombs_sliding_block_at_each_acceleration(tmp_path):
     import pandas as pd
 
-    from analysis.reports.reproduction import Context, Doc, Measured, _shaken_by_acceleration, gamma
+    from analysis.reports.context import Context, Measured
+    from analysis.reports.document import Doc
+    from analysis.reports.slope import _shaken_by_acceleration, gamma
 
     assert gamma(0.02, 1.0) == pytest.approx(0.5 * 0.02 * (2 * np.pi) ** 2 / 9.80665)
     own_gamma, hard_gamma = gamma(0.02, 1.0), gamma(0.0186, 0.5)

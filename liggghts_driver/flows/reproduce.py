@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.reports.context import Measured
 from analysis.reports.records import MEASURE_VERSION, from_record, measured_record
-from analysis.reports.reproduction import Measured, write_report
+from analysis.reports.reproduction import write_report
 
 from ..derived import derive
 from ..runfolder import hdf5_path
@@ -125,7 +126,7 @@ def _model(scene) -> dict:
 
 
 def collect(study: Study, root=DEFAULT_ROOT):
-    """The `analysis.reports.reproduction.Measured` the report is written from, read from the
+    """The `analysis.reports.context.Measured` the report is written from, read from the
     study's result files alone (`<root>/results/<study>/<run id>.json`). A finished run folder
     whose record is missing or out of date is measured first
     (`analysis.reports.records.measured_record`) and its record written, so the records grow

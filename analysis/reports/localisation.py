@@ -1,0 +1,157 @@
+"""Question 4 of the reproduction report, whether bulk convection replaces localised flow where the
+theory has no cyclic solution: `localisation_section` compares each other material's bulk share of
+the flow and of the circulation, and its slope's drift, with the base's at the largest stroke,
+places it on its side of the domain's edge 2 phi + phi_w = 90 deg, and writes the question's
+answer. `slope_drift`, each run's drift of its slope over its window, serves question 1 and the
+scale check too.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from analysis.physics.design import runs_for_difference
+from analysis.reports.answers import Answer, close_difference
+from analysis.reports.context import Context, _core_s, _sem
+from analysis.reports.document import Doc, _angle, _ci, _material_tag, _pm
+from analysis.views import reproduction as rf
+
+
+def localisation_section(doc: "Doc", ctx: Context) -> None:
+    doc.h3("Does bulk convection replace localised flow where the theory has no cyclic solution?")
+    compare = ctx.ref[ctx.ref["initial_slope_deg"] == 0]
+    if compare["setting"].nunique() < 2:
+        return
+    shares = pd.DataFrame({s: {**{f"share_{k}": g[f"share_{k}"].mean() for k in ("wall", "surface", "bulk")},
+                               **{f"share_{k}_ci": _ci(g[f"share_{k}"]) for k in ("wall", "surface", "bulk")}}
+                           for s, g in compare.groupby("setting", sort=False)}).T
+    doc.figure(rf.regions_figure(shares), "regions.png",
+               "Share of the mean flow in the wall layer, the surface layer and the bulk (steady "
+               "window), per setting at the largest stroke", compare)
+    compare = compare.assign(beta_drift=slope_drift(ctx.per_cycle, compare))
+    rows = []
+    for s, g in compare.groupby("setting", sort=False):
+        mat = ctx.materials.get(g["material"].iloc[0])
+        t = mat["theory"] if mat else None
+        cyc = "" if t is None else ("none" if t["cyclic_reason"] else f"{t['beta_cyclic_deg']:.1f} deg")
+        rows.append([s, f"{mat['phi']:.1f}" if mat else "", cyc, _pm(g["share_bulk"]),
+                     _pm(g.get("bulk_flux_share", pd.Series(dtype=float))),
+                     _pm(g["speed_bulk"] * 1e3), _pm(g["speed_surface"] * 1e3), _pm(g["beta_steady_deg"]),
+                     _pm(g["beta_drift"])])
+    doc.table(["setting", "phi (deg), calibrated", "beta_cyclic", "bulk share of the speed",
+               "bulk share of the circulation", "bulk speed (mm/cycle)", "surface speed (mm/cycle)",
+               "beta over the window (deg)", "beta's drift over the window (deg/cycle)"], rows)
+    doc.p("beta's drift is the least-squares slope of each run's slope per cycle over its window "
+          "(the cycles the flow is measured on): about 0 where the slope is steady, above 0 where the "
+          "pile still steepens, as it must where the theory has no cyclic solution.")
+    if ctx.base is None:
+        return
+    compared = [_bulk_against_base(doc, ctx, compare, high) for high in ctx.materials.values() if not high["is_base"]]
+    _localisation_answer(doc, compare, [c for c in compared if c is not None])
+
+
+def _domain_edge(mat) -> tuple[float, float, str]:
+    """2 phi + phi_w (deg) of a calibrated material, the p of Student's t that it differs from 90
+    (from phi's seeds; phi_w exact) and which side of the domain's edge that puts it on."""
+    phi = pd.Series(mat["phi_values"], dtype=float).dropna()
+    edge = 2 * mat["phi"] + mat["phi_w"]
+    if len(phi) < 2:
+        return edge, float("nan"), "not known (one seed)"
+    t = (edge - 90) / (2 * _sem(phi))
+    p = float(2 * stats.t.sf(abs(t), len(phi) - 1))
+    side = ("outside the domain" if edge > 90 else "inside the domain") if p < 0.05 else "not known to lie on either side"
+    return edge, p, side
+
+
+def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list) -> None:
+    """Question 4's row of the answers: settled where a setting known (at 95%) to lie outside the
+    domain of the cyclic solution has a bulk share of the circulation that differs from the base's;
+    otherwise what is missing: such a setting (the calibration seeds that would place one), or the
+    runs per ensemble to resolve the flux shares."""
+    if not compared:
+        return
+    words, closes, settled, sides = [], [], False, []
+    for c in compared:
+        high = c["high"]
+        edge, p_edge, side = _domain_edge(high)
+        sides.append(side)
+        text = (f"{high['setting']}: 2 phi + phi_w = {edge:.0f} deg ({side}"
+                + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
+        if c["flux"] is not None:
+            fa, fb, ft = c["flux"]
+            text += (f", bulk share of the circulation {_pm(fb)} against {_pm(fa)} at the base "
+                     f"(Welch p = {ft.pvalue:.2g})")
+            settled |= side == "outside the domain" and ft.pvalue < 0.05
+            if not ft.pvalue < 0.05:
+                core = float(_core_s(compare[compare["setting"] == high["setting"]]).median())
+                closes.append(f"{high['setting']}, the bulk share: "
+                              + close_difference([fa, fb], float(fb.mean() - fa.mean()), core))
+        words.append(text)
+        if side == "not known to lie on either side":
+            phi = pd.Series(high["phi_values"], dtype=float).dropna()
+            need = runs_for_difference(float(phi.std(ddof=1)), abs((90 - high["phi_w"]) / 2 - high["phi"]))
+            closes.append(f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
+                          f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs {need} one-cycle "
+                          "calibration seeds (or a rougher setting farther outside)")
+    if "outside the domain" not in sides:
+        closes.insert(0, "a setting known (at 95%) to lie outside the domain of the cyclic solution: none measured yet")
+    doc.answer(Answer("4. Bulk flow where the theory has no cyclic solution?", "; ".join(words),
+                      "the side of 2 phi + phi_w = 90 deg by t on phi's seeds; bulk share of the circulation "
+                      "by Welch's t against the base at the same stroke", settled, "; ".join(closes)))
+
+
+def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) -> dict | None:
+    """The bulk share of `high`'s runs against the base's: its paragraph and finding; returns
+    {"high", "flux": (base's, high's, Welch) or None} for the answers (None without 2 runs a side)."""
+    def sides(col):
+        """`col` of the base's runs and of `high`'s, each without NaN (empty where it is not measured)."""
+        return tuple(compare.loc[compare["setting"] == m["setting"]].get(col, pd.Series(dtype=float)).dropna()
+                     for m in (ctx.base, high))
+
+    a, b = sides("share_bulk")
+    if len(a) < 2 or len(b) < 2:
+        return None
+    tag = _material_tag(high)
+    test = stats.ttest_ind(b, a, equal_var=False)
+    doc.number("share_bulk.base", a, "")
+    doc.number(f"share_bulk.{tag}", b, "", welch_t=float(test.statistic), p_value=float(test.pvalue))
+    t = high["theory"]
+    edge = 2 * high["phi"] + high["phi_w"]
+    domain = (f"2 phi + phi_w = {edge:.0f} deg, " + ("outside the domain of the cyclic solution"
+                                                    if t and t["cyclic_reason"] else
+                                                    f"{90 - edge:.0f} deg inside the domain of the cyclic solution"))
+    text = (f"Bulk share at phi = {_angle(high)} deg, phi_w = "
+            f"{high['phi_w']:g} deg ({high['setting']}; {domain}): {_pm(b)}, against {_pm(a)} at phi = "
+            f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
+            f"{len(b)} and {len(a)} runs).")
+    fa, fb = sides("bulk_flux_share")
+    flux = None
+    if len(fa) >= 2 and len(fb) >= 2:
+        ft = stats.ttest_ind(fb, fa, equal_var=False)
+        flux = (fa, fb, ft)
+        doc.number("bulk_flux_share.base", fa, "")
+        doc.number(f"bulk_flux_share.{tag}", fb, "", welch_t=float(ft.statistic), p_value=float(ft.pvalue))
+        text += (f" Counted as flux (the share of the circulation leaving the boundary layers): {_pm(fb)} "
+                 f"against {_pm(fa)} (Welch t = {ft.statistic:.2f}, p = {ft.pvalue:.2g}).")
+    da, db = sides("beta_drift")
+    if len(db) >= 2:
+        zero = stats.ttest_1samp(db, 0.0)
+        doc.number(f"beta_drift.{tag}", db, "deg/cycle", t=float(zero.statistic), p_value=float(zero.pvalue))
+        doc.number("beta_drift.base", da, "deg/cycle")
+        text += (f" Its slope drifts by {_pm(db)} deg/cycle over the window (t against 0: p = {zero.pvalue:.2g}), "
+                 f"against {_pm(da)} at the base: " + ("still steepening" if zero.pvalue < 0.05 and db.mean() > 0
+                                                       else "no drift resolved") + ".")
+    doc.p(text)
+    doc.finding("Localised or bulk flow: " + text)
+    return {"high": high, "flux": flux}
+
+
+def slope_drift(per_cycle: dict, runs: pd.DataFrame) -> pd.Series:
+    """Each run's drift of its slope over its window (deg/cycle, index as `runs`): the least-squares
+    slope of beta per cycle from the run's `steady_from_cycle` on; NaN under 3 cycles."""
+    def drift(r):
+        b = per_cycle[r["run_id"]]["beta_deg"]
+        w = b[b.index >= r["steady_from_cycle"]].dropna()
+        return float(stats.linregress(w.index.to_numpy(float), w.to_numpy(float)).slope) if len(w) >= 3 else np.nan
+    return runs.apply(drift, axis=1) if len(runs) else pd.Series(dtype=float)

@@ -1,0 +1,340 @@
+"""Question 1 of the reproduction report, the slope the pile reaches under cycles from a flatter
+and a steeper start: `slope_section` tests each start's steady slope against the alternatives of
+question 1 (Coulomb's beta_cyclic, the repose angle phi, and the vibrated repose angle of the same
+pile shaken in its box, also against the box's peak acceleration `gamma`), writes the question's
+answer, and adds the other friction regimes' flat starts against their own beta_cyclic.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+from scipy.constants import g as GRAVITY_M_S2
+
+from analysis.errors import InvalidParameter
+from analysis.physics.coulomb import predict
+from analysis.physics.statistics import compare_to_theory
+from analysis.reports.answers import Answer, close_against_theory, close_difference
+from analysis.reports.context import Context, _core_s, _slopes, _starts
+from analysis.reports.document import Doc, _pm
+from analysis.reports.localisation import slope_drift
+from analysis.views import reproduction as rf
+
+
+def slope_section(doc: "Doc", ctx: Context) -> None:
+    doc.h2("2. The slope reached under cycles, from a flatter and a steeper start")
+    starts = _starts(ctx)
+    if starts.empty:
+        return
+    beta_c = ctx.theory["beta_cyclic_deg"] if ctx.theory else None
+    series, steady_from, rows = {}, {}, []
+    for slope, g in starts.groupby("initial_slope_deg"):
+        label = "flat start" if slope == 0 else f"start at {slope:g} deg"
+        series[label] = _slopes(ctx, g)
+        steady_from[label] = int(g["steady_from_cycle"].min())
+        rows.append([label, len(g), _pm(g["beta_initial_deg"]), _pm(g["beta_steady_deg"]),
+                     _pm(g["alpha_push_deg"]), _pm(g["alpha_pull_deg"])])
+    doc.figure(rf.slope_starts_figure(series, beta_c, steady_from), "starts.png",
+               "Free-surface slope near the wall per cycle (phase 0), mean +/- SD of each start", starts)
+    doc.table(["start", "runs", "beta after settling (deg)", "steady beta (deg)",
+               "steady alpha push (deg)", "steady alpha pull (deg)"], rows)
+    if beta_c is None:
+        return
+    t = ctx.theory
+    doc.p(f"Coulomb's cyclic slope for the calibrated phi = {ctx.base['phi']:.1f} deg, phi_w = "
+          f"{ctx.base['phi_w']:g} deg is beta_cyclic = {beta_c:.1f} deg, where the push and pull "
+          f"fail on the same plane, alpha_cyclic = {t['alpha_cyclic_deg']:.1f} deg.")
+    parts, tests = [], []
+    sd = ctx.base["beta_cyclic_sd"]
+    phi, phi_se = ctx.base["phi"], ctx.base["phi_err"]
+    for slope, g in starts.groupby("initial_slope_deg"):
+        v = g["beta_steady_deg"].dropna()
+        parts.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start: {_pm(v)} deg "
+                     f"({_against(v, beta_c, sd)})")
+        for name, target, target_sd in ((f"beta_cyclic ({beta_c:.1f} deg)", beta_c, sd),
+                                        (f"phi ({phi:.1f} deg)", phi, phi_se)):
+            tests.append(_theory_test(name, slope, v, target, target_sd))
+    doc.number("base.beta_cyclic_deg", value=beta_c, sd=sd, unit="deg", note="Coulomb, at the calibrated phi")
+    for slope, g in starts.groupby("initial_slope_deg"):
+        v = g["beta_steady_deg"].dropna()
+        extra = {}
+        if len(v) > 1 and np.isfinite(sd):
+            c = compare_to_theory(v, beta_c, sd)
+            extra = {"minus_beta_cyclic_deg": c.difference, "p_value": c.p_value}
+        doc.number(f"base.beta_steady_deg.start_{slope:g}", v, "deg", **extra)
+    unc = f" +/- {sd:.1f} (standard uncertainty from phi's)" if np.isfinite(sd) else ""
+    doc.p(f"beta_cyclic carries the uncertainty of the calibrated phi{unc}; phi_w is taken as the "
+          "contact wall friction, and moving it by 5 deg moves beta_cyclic by "
+          f"{_phi_w_sensitivity(ctx.base):.1f} deg (docs/calibration.md: the joint fit does not pin "
+          "phi_w down), so a slope that differs from beta_cyclic here may still agree with it at "
+          "another phi_w.")
+    repose = []
+    for slope, g in starts.groupby("initial_slope_deg"):
+        v = g["beta_steady_deg"].dropna()
+        repose.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start {_against(v, phi, phi_se)}")
+        if len(v) > 1 and np.isfinite(phi_se):
+            c = compare_to_theory(v, phi, phi_se)
+            doc.number(f"base.beta_steady_minus_phi_deg.start_{slope:g}", value=c.difference, sd=c.combined_sd,
+                       unit="deg", p_value=c.p_value, n=c.n)
+    doc.p(f"The other alternative, the angle of repose: in Coulomb's reading the steepest stable slope "
+          f"is phi itself (the paper's condition beta < phi), here {phi:.1f} deg (standard error "
+          f"{phi_se:.1f}): " + "; ".join(repose) + ".")
+    vibrated = _vibrated_repose(doc, ctx, starts, tests)
+    _slope_answer(doc, ctx, starts, tests)
+    doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts)
+                + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + "." + vibrated)
+
+
+def _shaken_motion(shaken: pd.DataFrame, starts: pd.DataFrame) -> str:
+    """How much the shaken pile's grains move against the bulldozed pile's, in words."""
+    speed = shaken["speed"].dropna()
+    if speed.empty or "speed" not in starts:
+        return ""
+    return (f", its grains moving {_pm(speed * 1e3)} mm/cycle over the steady window, against "
+            f"{_pm(starts['speed'].dropna() * 1e3)} under the wall (every start)")
+
+
+def gamma(amplitude_m, period_s):
+    """The peak acceleration of x(t) = x0 (1 - cos(2 pi t / T)) / 2, in units of g."""
+    return 0.5 * np.asarray(amplitude_m, float) * (2 * np.pi / np.asarray(period_s, float)) ** 2 / GRAVITY_M_S2
+
+
+def _at_the_walls_motion(shaken: pd.DataFrame, starts: pd.DataFrame) -> pd.DataFrame:
+    """The shaken runs whose box moves as the starts' wall does (same stroke and period)."""
+    x0, period = float(starts["amplitude_m"].iloc[0]), float(starts["period_s"].iloc[0])
+    return shaken[np.isclose(shaken["amplitude_m"], x0) & np.isclose(shaken["period_s"], period)]
+
+
+def _shaken_by_acceleration(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> None:
+    """The shaken pile's slope against the box's peak acceleration Gamma g, beside Coulomb's sliding
+    block: a slope beta under a horizontal Gamma g toward its foot slides once beta + atan(Gamma)
+    exceeds the pile's friction angle phi_s, so a pile shaken harder than it can hold relaxes to
+    phi_s - atan(Gamma). phi_s of each settled pile (seed) is its steady slope at the wall's own
+    motion plus atan of that motion's Gamma; the prediction for a run is the smaller of phi_s -
+    atan(Gamma) (at least 0: beyond atan(Gamma) = phi_s both half cycles fail and the surface flows
+    flat) and the slope it settled at (a pile already below it does not move). Only where the shaken
+    runs hold more than one acceleration."""
+    shaken = ctx.repose.assign(gamma=gamma(ctx.repose["amplitude_m"], ctx.repose["period_s"]))
+    if shaken["gamma"].round(4).nunique() < 2:
+        return
+    own = _at_the_walls_motion(shaken, starts)
+    phi_s = (own["beta_steady_deg"] + np.degrees(np.arctan(own["gamma"]))).groupby(own["seed"]).mean()
+    rows = []
+    for (x0, period), g in shaken.groupby(["amplitude_m", "period_s"], sort=False):
+        gam = float(g["gamma"].iloc[0])
+        known = g[g["seed"].isin(phi_s.index)]
+        line = np.maximum(known["seed"].map(phi_s) - np.degrees(np.arctan(gam)), 0.0)
+        predicted = np.minimum(known["beta_initial_deg"], line)
+        diff = known["beta_steady_deg"] - predicted
+        rows.append((gam, [f"{x0 * 1e3:g}", f"{period:g}", f"{gam:.3f}", len(g), _pm(g["beta_initial_deg"]),
+                           _pm(g["beta_steady_deg"]), _pm(g["speed"] * 1e3), _pm(predicted), _pm(diff)]))
+        doc.number(f"shaken.beta_steady_deg[Gamma={gam:.3f}]", g["beta_steady_deg"], "deg",
+                   amplitude_m=float(x0), period_s=float(period), predicted_deg=predicted.tolist())
+    doc.table(["x0 (mm)", "T (s)", "Gamma (peak acceleration / g)", "runs", "slope after settling (deg)",
+               "steady slope (deg)", "grain speed (mm/cycle)", "Coulomb: phi_s - atan(Gamma) (deg)",
+               "measured - Coulomb (deg)"], [r for _, r in sorted(rows, key=lambda t: t[0])])
+    bulldozed = starts["beta_steady_deg"].dropna()
+    reach = ""
+    if len(phi_s) and len(bulldozed):
+        need = float(np.tan(np.radians(phi_s.mean() - bulldozed.mean())))
+        own_gamma = float(gamma(starts["amplitude_m"].iloc[0], starts["period_s"].iloc[0]))
+        reach = (f" Coulomb's line meets the bulldozed steady slope ({bulldozed.mean():.1f} deg, every start) at "
+                 f"Gamma = tan(phi_s - beta) = {need:.2f}, {need / own_gamma:.1f} times the wall's own {own_gamma:.3f}.")
+    doc.p("The same seeds' piles shaken harder (at another period the timestep, a whole fraction of the half cycle, "
+          "differs a little, and so does each settled pile: "
+          "compare the slopes after settling): every run of the shaken study by the peak acceleration of its "
+          "box. Coulomb's sliding block says a slope beta under a horizontal Gamma g toward its foot slides once "
+          "beta + atan(Gamma) exceeds the pile's friction angle phi_s, so a pile shaken beyond what it holds "
+          "relaxes to phi_s - atan(Gamma); phi_s of each pile (seed) is its steady slope at the wall's own "
+          f"motion plus atan of that motion's Gamma ({', '.join(f'{v:.1f}' for v in phi_s)} deg), a pile "
+          "already below the line stays where it settled, and beyond atan(Gamma) = phi_s both half cycles "
+          "fail and the surface flows flat (0 deg). The last column is each run's slope less its own "
+          "pile's prediction (mean +/- t95, n)." + reach)
+
+
+def _same_piles(g: pd.DataFrame, shaken: pd.DataFrame) -> pd.DataFrame | None:
+    """The start's runs and the shaken runs side by side by seed (columns `wall`, `shaken`: steady
+    slopes), where every shaken run has a run of this start with its seed that settled to its
+    slope (to 0.01 deg: the same settled pile); None otherwise."""
+    pairs = g[["seed", "beta_initial_deg", "beta_steady_deg"]].merge(shaken, on="seed", suffixes=("", "_shaken"))
+    if len(pairs) != len(shaken) or len(pairs) < 2 or \
+            not np.allclose(pairs["beta_initial_deg"], pairs["beta_initial_deg_shaken"], atol=0.01):
+        return None
+    return pd.DataFrame({"wall": pairs["beta_steady_deg"], "shaken": pairs["beta_steady_deg_shaken"]})
+
+
+def _theory_test(name: str, slope: float, values, target: float, target_sd: float) -> dict:
+    """A start's steady slopes against one alternative of question 1 that is a theory value: the
+    difference and the p of `compare_to_theory` (NaN where it cannot be made)."""
+    v = pd.Series(values, dtype=float).dropna()
+    diff, p = float(v.mean() - target) if len(v) else float("nan"), float("nan")
+    if len(v) >= 2 and np.isfinite(target_sd):
+        c = compare_to_theory(v, target, target_sd)
+        diff, p = c.difference, c.p_value
+    return {"alternative": name, "start": slope, "values": v, "difference": diff, "p": p,
+            "theory_sd": target_sd}
+
+
+def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -> str:
+    """Each start's steady slope against the vibrated angle of repose (the steady slopes of the
+    same pile shaken in its box by the wall's x(t), `Context.repose`): Welch's t, as both sides are
+    ensembles of seeds, and a paired t where the shaken runs start from the very piles of a start
+    (same seeds, same settled slope); each start's test is appended to `tests` (the paired p where
+    there is one). Returns the finding's sentence ("" without such runs)."""
+    if ctx.repose is None or ctx.repose.empty:
+        doc.p("The angle of repose of the pile under vibration is not measured for this study (no `repose` "
+              "results named in its study file).")
+        return ""
+    own = _at_the_walls_motion(ctx.repose, starts)
+    if own.empty:
+        doc.p(f"The pile shaken in its box (`{ctx.repose_source}`) has no run at the wall's own x(t) (x0 = "
+              f"{starts['amplitude_m'].iloc[0] * 1e3:g} mm, T = {starts['period_s'].iloc[0]:g} s) to compare with.")
+        _shaken_by_acceleration(doc, ctx, starts)
+        return ""
+    v = own["beta_steady_deg"]
+    doc.number("base.vibrated_repose_deg", v, "deg", note=f"the pile shaken in its box; {ctx.repose_source}")
+    parts = []
+    for slope, g in starts.groupby("initial_slope_deg"):
+        b = g["beta_steady_deg"].dropna()
+        label = "flat" if slope == 0 else f"{slope:g} deg"
+        name = f"the vibrated repose angle at the wall's x(t) ({v.mean():.1f} deg)"
+        if len(b) < 2 or len(v) < 2:
+            parts.append(f"{label} start {b.mean() - v.mean():+.1f} deg (n = {len(b)} and {len(v)}: not settled)")
+            tests.append({"alternative": name, "start": slope, "values": b, "difference": float(b.mean() - v.mean()),
+                          "p": float("nan"), "shaken": v})
+            continue
+        test = stats.ttest_ind(b, v, equal_var=False)
+        verdict = "differs" if test.pvalue < 0.05 else "not distinguishable"
+        text = (f"{label} start {b.mean() - v.mean():+.1f} deg (Welch t = {test.statistic:.2f}, "
+                f"p = {test.pvalue:.2g}, {len(b)} and {len(v)} runs: {verdict}")
+        extra = {}
+        pairs = _same_piles(g, own[["seed", "beta_initial_deg", "beta_steady_deg"]])
+        if pairs is not None:
+            paired = stats.ttest_rel(pairs["wall"], pairs["shaken"])
+            d = pairs["wall"] - pairs["shaken"]
+            text += (f"; the same {len(d)} settled piles, paired: {_pm(d)} deg, t = {paired.statistic:.2f}, "
+                     f"p = {paired.pvalue:.2g}: {'differs' if paired.pvalue < 0.05 else 'not distinguishable'}")
+            extra = {"paired_difference_deg": d.tolist(), "paired_t": float(paired.statistic),
+                     "paired_p_value": float(paired.pvalue)}
+        tests.append({"alternative": name, "start": slope, "values": b, "difference": float(b.mean() - v.mean()),
+                      "p": float(paired.pvalue) if pairs is not None else float(test.pvalue), "shaken": v,
+                      "paired": pairs is not None})
+        parts.append(text + ")")
+        doc.number(f"base.beta_steady_minus_vibrated_repose_deg.start_{slope:g}", value=float(b.mean() - v.mean()),
+                   unit="deg", welch_t=float(test.statistic), p_value=float(test.pvalue), n=len(b), **extra)
+    doc.p(f"The third alternative, the angle of repose under vibration: the same pile, started steep, its "
+          f"whole box shaken by the wall's own x(t) with the wall at rest in it (`bulldozer.drive = "
+          f"\"box\"`; results in `{ctx.repose_source}`), has a steady slope of {_pm(v)} deg"
+          + _shaken_motion(own, starts) + ". Against it: " + "; ".join(parts) + ".")
+    _shaken_by_acceleration(doc, ctx, starts)
+    return f" Against the vibrated repose angle {_pm(v)} deg: " + "; ".join(parts) + "."
+
+
+def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -> None:
+    """Question 1's row of the answers: for each alternative, the starts whose steady slope differs
+    from it (p < 0.05); settled when one alternative holds for every start and every other one
+    fails for every start, or every alternative fails. Open alternatives get the runs per start
+    that would resolve the smallest difference still open."""
+    table = pd.DataFrame(tests)
+    if table.empty:
+        return
+    core = float(_core_s(starts).median())
+    verdicts, holds, fails, closes = [], [], [], []
+    for name, g in table.groupby("alternative", sort=False):
+        differ = g[g["p"] < 0.05]
+        open_ = g[~(g["p"] < 0.05)]
+        verdicts.append(f"{name}: {len(differ)} of {len(g)} starts differ")
+        if differ.empty and g["p"].notna().all():
+            holds.append(name)
+        elif open_.empty:
+            fails.append(name)
+        if open_.empty:
+            continue
+        delta = float(open_["difference"].abs().min())
+        groups = list(open_["values"])
+        if "shaken" in g and g["shaken"].notna().any():
+            how = close_difference(groups + [open_["shaken"].iloc[0]], delta, core, ensembles=len(open_) + 1)
+        else:
+            how = close_against_theory(groups, delta, float(g["theory_sd"].iloc[0]), core)
+        closes.append(f"{name}: {how}")
+    mean = "; ".join(f"{'flat' if s == 0 else f'{s:g} deg'} start {_pm(g['beta_steady_deg'])} deg"
+                     for s, g in starts.groupby("initial_slope_deg"))
+    n_alt = table["alternative"].nunique()
+    settled = (len(holds) == 1 and len(fails) == n_alt - 1) or len(fails) == n_alt
+    answer = (f"steady slopes {mean}; " + (f"consistent with {holds[0]}, with no other tested" if settled and holds else
+                                           "none of them" if settled else
+                                           "no alternative is singled out") + f" ({'; '.join(verdicts)})")
+    if not any("shaken" in t for t in tests):
+        settled = False
+        closes.append("the vibrated repose angle: not measured (a study of this pile shaken in its box, "
+                      "`bulldozer.drive = \"box\"`, named by the study file's `repose`)")
+    others = ctx.ref[~ctx.ref["base_material"] & (ctx.ref["initial_slope_deg"] > 0)]
+    if others.empty:
+        words, close = _second_regime(ctx)
+        answer += words
+        closes.append(close)
+    doc.answer(Answer("1. Slope selection: beta_cyclic, the repose angle or the vibrated one?", answer,
+                      "each start's ensemble against beta_cyclic and phi with their uncertainty (t, n - 1 dof), "
+                      "against the shaken pile by Welch's t (paired where they are the same piles); "
+                      f"n = {'/'.join(str(len(g)) for _, g in starts.groupby('initial_slope_deg'))} per start",
+                      settled, "; ".join(closes)))
+
+
+def _second_regime(ctx: Context) -> tuple[str, str]:
+    """Question 1 in the other friction regimes, where only flat starts were run: (their steady
+    slopes against their own beta_cyclic, for the answer; why no sloped start was run and what
+    it would take, for what would close it). An equal-mass start pivoted at L/2 meets the wall at
+    h0 - (L/2) tan(beta), so in a box of length L no such start is steeper than atan(2 h0 / L)."""
+    words, closes = [], []
+    for mat in ctx.materials.values():
+        t = mat["theory"]
+        if mat["is_base"] or t is None or t["cyclic_reason"]:
+            continue
+        g = mat["runs"]
+        g = g[(g["drive"] == "wall") & (g["lid_kg"] == 0)]
+        v, beta_c, sd = g["beta_steady_deg"].dropna(), t["beta_cyclic_deg"], mat["beta_cyclic_sd"]
+        if v.empty:
+            continue
+        test = (f", p = {compare_to_theory(v, beta_c, sd).p_value:.2g}" if len(v) > 1 and np.isfinite(sd) else
+                ", untested: phi's interval reaches where no cyclic solution exists" if len(v) > 1 else "")
+        drift = slope_drift(ctx.per_cycle, g).dropna()
+        words.append(f"{mat['setting']} (phi {mat['phi']:.1f} deg): flat start {_pm(v)} deg against its beta_cyclic "
+                     f"{beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test
+                     + (f" (drifting {_pm(drift)} deg/cycle over its window)" if len(drift) else ""))
+        h0, length = float(g["h0_nominal_m"].iloc[0]), float(g["length_m"].iloc[0])
+        steepest = math.degrees(math.atan(2 * h0 / length))
+        closes.append(f"{mat['setting']}: its box ({length:g} m, for its cyclic wedge) holds no equal-mass start "
+                      f"steeper than {steepest:.1f} deg (the surface would meet the floor at the wall), against its "
+                      f"beta_cyclic {beta_c:.1f}; the box grows with h0, so starts at and above it need an equal-mass "
+                      "surface pivoted nearer the wall than L/2 (`geometry.initial_slope_pivot` offers L/2 and the "
+                      "wall, which adds grains)")
+    if not words:
+        return "", ("a second friction regime: no sloped start measured outside the base material (the regime's "
+                    "starts at its own beta_cyclic and steeper, with as many runs per start)")
+    return ("; the second friction regime, flat starts only: " + "; ".join(words),
+            "a second friction regime's sloped starts: none measured; " + "; ".join(closes))
+
+
+def _phi_w_sensitivity(mat) -> float:
+    """|beta_cyclic(phi, phi_w + 5) - beta_cyclic(phi, phi_w - 5)| / 2, deg."""
+    betas = []
+    for dw in (-5.0, 5.0):
+        try:
+            betas.append(predict(mat["phi"], max(mat["phi_w"] + dw, 0.0))["beta_cyclic_deg"])
+        except InvalidParameter:
+            return float("nan")
+    return abs(betas[1] - betas[0]) / 2 if None not in betas else float("nan")
+
+
+def _against(values, target, target_sd=0.0) -> str:
+    """How far an ensemble mean is from a theory value with its own standard uncertainty: the
+    difference, in combined SDs, with the two-sided p of Student's t (n - 1 dof)."""
+    v = pd.Series(values, dtype=float).dropna()
+    if len(v) < 2 or not np.isfinite(target_sd):
+        return f"{v.mean() - target:+.1f} deg from it, n = {len(v)}: not settled"
+    c = compare_to_theory(v, target, target_sd)
+    verdict = "differs" if c.p_value < 0.05 else "not distinguishable"
+    return (f"{c.difference:+.1f} deg = {c.n_sd:.1f} combined SD, p = {c.p_value:.2g} with n = {c.n}: "
+            f"{verdict}")
