@@ -210,18 +210,24 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 
     study = load_study(study_file("campaign"))
     scenes = [r.scene for r in study.runs]
-    assert len(scenes) == 36 and all(s.bulldozer.until_steady for s in scenes)
+    assert len(scenes) == 40 and all(s.bulldozer.until_steady for s in scenes)
     assert all(s.bulldozer.steady_window_cycles >= 20 for s in scenes)  # 6 stopped rising slopes
-    assert [wedge_warning(s) for s in scenes] == [None] * 36
-    # a setting outside the domain of the cyclic solution, from its stated (calibrated) angles
-    from analysis.physics.coulomb import cyclic_solution
-    outside = [s for s in scenes if s.bulldozer.rough_face]
-    assert len(outside) == 4
-    # no steady slope to wait for: one check, at the end of 21 cycles
-    assert {(s.bulldozer.cycles, s.bulldozer.steady_window_cycles) for s in outside} == {(21, 20)}
-    m = outside[0].material
-    assert 2 * m.bulk_friction_deg + m.bulk_wall_friction_deg > 90
-    assert cyclic_solution(m.bulk_friction_deg, m.bulk_wall_friction_deg).reason.startswith("no cyclic solution")
+    assert [wedge_warning(s) for s in scenes] == [None] * 40
+    # the rough face near the edge of the domain of the cyclic solution: rolling 0.6 (stated from the
+    # demo pile's calibration, 2 phi + phi_w = 94; this pile's own says 85) and 0.9 (stated 90.6)
+    rough = [s for s in scenes if s.bulldozer.rough_face]
+    assert sorted({s.material.rolling_friction for s in rough}) == [0.6, 0.9] and len(rough) == 8
+    # no steady slope to wait for at the edge: one check, at the end of 21 cycles
+    assert {(s.bulldozer.cycles, s.bulldozer.steady_window_cycles) for s in rough} == {(21, 20)}
+    for s in rough:
+        m = s.material
+        assert 2 * m.bulk_friction_deg + m.bulk_wall_friction_deg >= 90
+    # each calibrated apart from the campaign's seeds, in a seeds file that names its scene
+    from liggghts_driver.flows.reproduce import material_of
+    calibrated = {material_of(json.loads(f.read_text())["scene"])
+                  for f in (ROOT / "runs" / "results" / "campaign-calibration").glob("seeds-*.json")
+                  if "scene" in json.loads(f.read_text())}
+    assert {material_of(s.to_dict()) for s in rough} <= calibrated
     # the lid at the paper's ratio, 0.6-2.6% of the pile's weight; phi from the 12-seed calibration
     lids = [s for s in scenes if s.lid is not None]
     assert len(lids) == 4 and all(s.bulldozer.amplitude_m == 0.02 for s in lids)
