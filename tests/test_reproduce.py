@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from analysis.physics.convection import MeanField, stream_function
@@ -186,7 +187,6 @@ def test_a_report_with_no_finished_run_says_so(tmp_path):
 
 
 def test_the_runs_table_gives_each_settings_median_band_inertial_number(tmp_path):
-    import pandas as pd
 
     from analysis.reports.context import Measured
     from analysis.reports.document import Doc
@@ -248,7 +248,6 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 
 
 def test_the_slope_drift_is_the_trend_of_the_window_only():
-    import pandas as pd
 
     from analysis.reports.localisation import slope_drift
 
@@ -266,7 +265,6 @@ def test_the_slope_drift_is_the_trend_of_the_window_only():
 
 
 def test_the_lid_comparison_recovers_a_prescribed_ratio_and_difference():
-    import pandas as pd
 
     from analysis.reports.lid import lid_comparison
 
@@ -314,7 +312,6 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
     phi, source = calibration_phi(study, tmp_path)
     assert phi == {None: (14.0, 16.0, 15.0), (42.0, 42.0, 0.6, True): (25.0, 27.0)}
     assert source.endswith("results/pile-calibration")
-    import pandas as pd
 
     from analysis.reports.context import calibrate
     ref = pd.DataFrame({"initial_slope_deg": 0.0, "lid_kg": 0.0, "material": [(26.6, 10.0, 0.0, False)] * 2
@@ -331,7 +328,6 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
 
 
 def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_it(tmp_path):
-    import pandas as pd
 
     from analysis.reports.context import Context, Measured
     from analysis.reports.document import Doc
@@ -404,7 +400,6 @@ def test_a_study_names_its_shaken_pile_and_the_report_compares_each_start_with_i
 
 
 def test_the_shaken_piles_slope_is_set_against_coulombs_sliding_block_at_each_acceleration(tmp_path):
-    import pandas as pd
 
     from analysis.reports.context import Context, Measured
     from analysis.reports.document import Doc
@@ -447,3 +442,26 @@ def test_a_study_file_names_its_report_and_the_campaign_writes_docs_reproduction
              if not p.stem.endswith("-base")]
     named = [n for n in names if n]
     assert len(named) == len(set(named)) >= 6
+
+
+def test_the_trend_toward_the_domains_edge_recovers_a_prescribed_line_and_needs_three_settings():
+    from analysis.reports.localisation import toward_the_edge
+
+    materials = {"a": {"phi": 15.0, "phi_w": 10.0}, "b": {"phi": 25.0, "phi_w": 10.0}, "c": {"phi": 25.0, "phi_w": 40.0}}
+    rng = np.random.default_rng(3)
+    rows = []
+    for m, edge in (("a", 40.0), ("b", 60.0), ("c", 90.0)):
+        for _ in range(4):
+            rows.append({"material": m, "lid_kg": 0.0, "drive": "wall",
+                         "bulk_flux_share": 0.5 + 0.004 * edge + rng.normal(0, 0.01),  # +0.04 per 10 deg
+                         "share_bulk": 0.6 + rng.normal(0, 0.01), "beta_drift": np.nan})
+    rows.append({"material": "a", "lid_kg": 0.003, "drive": "wall", "bulk_flux_share": 5.0, "share_bulk": 5.0,
+                 "beta_drift": 0.0})   # a lid run is not part of the trend
+    runs = pd.DataFrame(rows)
+    t = toward_the_edge(runs, materials).set_index("observable")
+    assert list(t.index) == ["bulk_flux_share", "share_bulk"]   # the drift is not measured
+    flux = t.loc["bulk_flux_share"]
+    assert flux["n"] == 12 and flux["settings"] == 3 and flux["span_deg"] == (40.0, 90.0)
+    assert abs(flux["per_10_deg"] - 0.04) < 3 * flux["se"] and flux["p"] < 1e-6
+    assert t.loc["share_bulk", "p"] > 0.01   # no trend prescribed
+    assert toward_the_edge(runs[runs["material"] != "c"], materials).empty   # two settings: no line

@@ -48,7 +48,50 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
     if ctx.base is None:
         return
     compared = [_bulk_against_base(doc, ctx, compare, high) for high in ctx.materials.values() if not high["is_base"]]
-    _localisation_answer(doc, compare, [c for c in compared if c is not None])
+    trend = toward_the_edge(compare, ctx.materials)
+    if not trend.empty:
+        doc.p("Toward the edge, one point a run (flat, free, wall-driven runs at the largest stroke), against its "
+              "setting's 2 phi + phi_w from the calibrated phi: " + _trend_words(trend) + ". The settings differ in "
+              "more than phi (box length, face, rolling resistance, cycles run), so a trend here is the settings', not "
+              "phi's alone.")
+        for r in trend.itertuples():
+            doc.number(f"toward_the_edge.{r.observable}", value=r.per_10_deg, sd=r.se, unit="per 10 deg",
+                       p_value=r.p, n=r.n)
+    _localisation_answer(doc, compare, [c for c in compared if c is not None], trend)
+
+
+EDGE_OBSERVABLES = (("bulk_flux_share", "bulk share of the circulation", ""),
+                    ("share_bulk", "bulk share of the speed", ""),
+                    ("beta_drift", "slope drift", " deg/cycle"))
+
+
+def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
+    """Least-squares lines of each run's bulk shares and slope drift against the 2 phi + phi_w
+    (deg) of its material (`materials[...]["phi"]`, `["phi_w"]`), over the free, wall-driven runs:
+    per observable its slope per 10 deg with SE, the t test's p against 0 (n - 2 dof), n and the
+    settings it spans; only where the runs span 3 settings and 4 runs."""
+    runs = runs[(runs["lid_kg"] == 0) & (runs["drive"] == "wall")]
+    edge = runs["material"].map(lambda m: 2 * materials[m]["phi"] + materials[m]["phi_w"] if m in materials else np.nan)
+    rows = []
+    for col, name, unit in EDGE_OBSERVABLES:
+        if col not in runs:
+            continue
+        ok = edge.notna() & runs[col].notna()
+        x, y = edge[ok].to_numpy(float), runs.loc[ok, col].to_numpy(float)
+        if len(np.unique(x)) < 3 or len(x) < 4:
+            continue
+        fit = stats.linregress(x, y)
+        rows.append({"observable": col, "name": name, "unit": unit, "per_10_deg": 10 * fit.slope,
+                     "se": 10 * fit.stderr, "p": float(fit.pvalue), "n": int(len(x)),
+                     "settings": int(runs.loc[ok, "material"].nunique()),
+                     "span_deg": (float(x.min()), float(x.max()))})
+    return pd.DataFrame(rows)
+
+
+def _trend_words(trend: pd.DataFrame) -> str:
+    return "; ".join(f"{r.name} {r.per_10_deg:+.3g} +/- {r.se:.2g}{r.unit} per 10 deg (SE; p = {r.p:.2g} against no trend, "
+                     f"{r.n} runs of {r.settings} settings, {r.span_deg[0]:.0f} to {r.span_deg[1]:.0f} deg)"
+                     for r in trend.itertuples())
 
 
 def _domain_edge(mat) -> tuple[float, float, str]:
@@ -64,7 +107,7 @@ def _domain_edge(mat) -> tuple[float, float, str]:
     return edge, p, side
 
 
-def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list) -> None:
+def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, trend: pd.DataFrame | None = None) -> None:
     """Question 4's row of the answers: settled where a setting known (at 95%) to lie outside the
     domain of the cyclic solution has a bulk share of the circulation that differs from the base's;
     otherwise what is missing: such a setting (the calibration seeds that would place one), or the
@@ -96,6 +139,8 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list) -> N
                           "calibration seeds (or a rougher setting farther outside)")
     if "outside the domain" not in sides:
         closes.insert(0, "a setting known (at 95%) to lie outside the domain of the cyclic solution: none measured yet")
+    if trend is not None and not trend.empty:
+        words.append("toward the edge: " + _trend_words(trend))
     doc.answer(Answer("4. Bulk flow where the theory has no cyclic solution?", "; ".join(words),
                       "the side of 2 phi + phi_w = 90 deg by t on phi's seeds; bulk share of the circulation "
                       "by Welch's t against the base at the same stroke", settled, "; ".join(closes)))
