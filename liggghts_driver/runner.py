@@ -115,6 +115,19 @@ def _error_line(*paths: Path) -> str | None:
     return None
 
 
+# what an ERROR line of this LIGGGHTS build means where its own words mislead
+ERROR_MEANINGS = (
+    ("ERROR: Lost atoms", "a grain left the box through a wall, the floor or the top (this build prints the "
+                          "current count twice), squeezed through under a large force: a stiffer material "
+                          "(a smaller [numerics] max_overlap) holds it"),
+)
+
+
+def explained(line: str) -> str:
+    """An ERROR line with what it means where LIGGGHTS's own words are misleading."""
+    return next((f"{line}: {meaning}" for start, meaning in ERROR_MEANINGS if line.startswith(start)), line)
+
+
 def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_steps: int | None = None,
             steps_per_cycle: int | None = None, progress: bool | None = None) -> LogWatcher:
     """Run LIGGGHTS in the run folder, streaming its screen output to screen.txt and a progress bar.
@@ -160,7 +173,7 @@ def execute(directory: Path, np: int = 1, profile: Profile | None = None, total_
         if returncode < 0:
             reason = f"LIGGGHTS was killed by signal {-returncode} ({signal.Signals(-returncode).name})"
         elif err:
-            reason = err
+            reason = explained(err)
         else:
             reason = f"LIGGGHTS exited with status {returncode} and no ERROR line"
         raise LiggghtsFailed(reason, log if log.exists() else screen, returncode)

@@ -258,3 +258,14 @@ def test_the_pile_can_start_at_a_given_slope(tiny_dict, tmp_path):
     fit = surface_slope(0.5 * (edges[1:] + edges[:-1]), h[None], np.zeros(1), (2 * D, 0.8 * scene.geometry.length_m))
     assert abs(fit["beta_deg"].iloc[0] - 20.0) < 4.0  # a grain-scale surface, settled after trimming
     assert abs(fit["h0_m"].iloc[0] - scene.geometry.height_m) < 2 * D
+
+
+def test_an_error_line_whose_words_mislead_is_quoted_with_its_meaning():
+    from liggghts_driver.runner import explained
+
+    # this build's words for a grain that left the box: the same count twice
+    lost = "ERROR: Lost atoms: original 2601 current 2601 (./src/thermo.cpp:445)"
+    assert explained(lost).startswith(lost + ": a grain left the box")
+    assert "[numerics] max_overlap" in explained(lost)
+    other = "ERROR: Unknown command: no_such_style (./src/input.cpp:255)"
+    assert explained(other) == other
