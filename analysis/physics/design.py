@@ -53,16 +53,16 @@ def _two_sided_power(nc: float, dof: int, alpha: float) -> float:
     return float(stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc))
 
 
-def _fewest(reaches) -> int | None:
-    """The fewest n in [2, MAX_RUNS] for which `reaches(n)` holds (it must be monotone in n):
+def _fewest(reaches, start: int = 2) -> int | None:
+    """The fewest n in [start, MAX_RUNS] for which `reaches(n)` holds (it must be monotone in n):
     doubling, then bisection; None if none does. (statsmodels' root finder gives NaN for roots
     below 2 and far above its bracket.)"""
-    hi = 2
+    hi = start
     while not reaches(hi):
         if hi >= MAX_RUNS:
             return None
         hi = min(2 * hi, MAX_RUNS)
-    lo = max(2, hi // 2)
+    lo = max(start, hi // 2)
     if reaches(lo):
         return lo
     while hi - lo > 1:
@@ -92,9 +92,9 @@ def exponent_power(sd_log: float, x, runs_per_x: int, delta: float, alpha: float
 
 def runs_for_exponent(sd_log: float, x, delta: float, *, alpha: float = 0.05, power: float = 0.8) -> int:
     """The fewest runs per value of `x` for which `exponent_power` reaches `power`."""
-    for n in range(1, MAX_RUNS + 1):
-        if exponent_power(sd_log, x, n, delta, alpha) >= power:
-            return n
+    n = _fewest(lambda n: exponent_power(sd_log, x, n, delta, alpha) >= power, start=1)
+    if n is not None:
+        return n
     raise InvalidParameter("delta", delta, f"cannot be resolved with at most {MAX_RUNS} runs per stroke at "
                            f"sd_log = {sd_log:g}")
 
