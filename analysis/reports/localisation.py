@@ -161,11 +161,10 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
     test = stats.ttest_ind(b, a, equal_var=False)
     doc.number("share_bulk.base", a, "")
     doc.number(f"share_bulk.{tag}", b, "", welch_t=float(test.statistic), p_value=float(test.pvalue))
-    t = high["theory"]
-    edge = 2 * high["phi"] + high["phi_w"]
-    domain = (f"2 phi + phi_w = {edge:.0f} deg, " + ("outside the domain of the cyclic solution"
-                                                    if t and t["cyclic_reason"] else
-                                                    f"{90 - edge:.0f} deg inside the domain of the cyclic solution"))
+    edge, p_edge, side = _domain_edge(high)
+    domain = (f"2 phi + phi_w = {edge:.0f} deg, {abs(90 - edge):.0f} deg "
+              + ("outside" if edge > 90 else "inside") + " the edge of the domain of the cyclic solution: "
+              + side.replace("the domain", "it") + (f", p = {p_edge:.2g}" if np.isfinite(p_edge) else ""))
     text = (f"Bulk share at phi = {_angle(high)} deg, phi_w = "
             f"{high['phi_w']:g} deg ({high['setting']}; {domain}): {_pm(b)}, against {_pm(a)} at phi = "
             f"{ctx.base['phi']:.1f} deg (Welch t = {test.statistic:.2f}, p = {test.pvalue:.2g}, "
