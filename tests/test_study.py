@@ -652,3 +652,26 @@ def test_status_shows_a_run_whose_driver_died_as_interrupted_and_a_locked_one_as
     assert table.loc[dead.name, "status"] == "interrupted"
     assert "driver is gone" in table.loc[dead.name, "reason"]
     assert table.loc[alive.name, "status"] == "running"
+
+
+def test_only_selects_the_runs_whose_scene_has_every_value_asked_and_names_a_bad_selection(tmp_path):
+    from liggghts_driver.errors import UsageError
+    from liggghts_driver.flows.reproduce import study_file
+    from liggghts_driver.study import selected
+
+    study = load_study(study_file("campaign"))
+    seed4 = selected(study, ["model.seed=4"])
+    assert len(seed4.runs) == len(study.runs) // 4 and {r.scene.model.seed for r in seed4.runs} == {4}
+    edge = selected(study, ["model.seed=3", "material.rolling_friction=0.9", "bulldozer.rough_face=true"])
+    assert [r.id for r in edge.runs] == [r.id for r in study.runs if r.scene.model.seed == 3
+                                         and r.scene.material.rolling_friction == 0.9]
+    assert len(edge.runs) == 1 and edge.name == study.name   # same study: same folders and result files
+    assert selected(study, None) is study
+    for bad, says in (("model.seed", "must be KEY=VALUE"), ("model.sed=4", "model.sed names no field"),
+                      ("model.seed=9", "selects none of the study's 40 runs")):
+        with pytest.raises(UsageError, match=says):
+            selected(study, [bad])
+    # before any LIGGGHTS starts, with the exit code of bad input
+    cli = subprocess.run([sys.executable, "-m", "liggghts_driver.cli", "study", "run", str(study.path),
+                          "--only", "model.sed=4", "--runs", str(tmp_path)], capture_output=True, text=True)
+    assert cli.returncode == 2 and "model.sed names no field" in cli.stderr and not any(tmp_path.iterdir())

@@ -15,7 +15,7 @@ from pathlib import Path
 from ..errors import EmbankmentError
 from ..flows.reproduce import SCALES, reproduce, study_file
 from ..study import load_study
-from .study import add_cluster_arguments, with_cluster_options
+from .study import add_cluster_arguments, add_only_argument, with_cluster_options
 
 
 def configure(p) -> None:
@@ -29,6 +29,7 @@ def configure(p) -> None:
                    help="the Markdown report; figures go to figures/<report name>/ beside it "
                         "(default: the study file's `report`, else docs/<study name>.md)")
     p.add_argument("--no-run", action="store_true", help="only measure finished runs and write the report")
+    add_only_argument(p)
     add_cluster_arguments(p)
 
 
@@ -37,7 +38,8 @@ def main(args) -> int:
     if not args.no_run:
         study = with_cluster_options(study, args)
     try:
-        report = reproduce(study, args.runs, args.report, scheduler=args.scheduler, run=not args.no_run)
+        report = reproduce(study, args.runs, args.report, scheduler=args.scheduler, run=not args.no_run,
+                           only=args.only)
     except ValueError as e:  # nothing finished to report on
         raise EmbankmentError(str(e)) from None
     print(f"report: {report}")

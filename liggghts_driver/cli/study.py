@@ -11,7 +11,7 @@ from ..errors import UsageError
 from ..flows.postprocess import after_run
 from ..flows.steady import run_as_asked
 from ..runner import Profile
-from ..study import (CLUSTER_KINDS, CLUSTER_RULES, DEFAULT_ROOT, StudyError, load_study, run_study,
+from ..study import (CLUSTER_KINDS, CLUSTER_RULES, DEFAULT_ROOT, StudyError, load_study, run_study, selected,
                      summary_table)
 
 SHOWN = ("status", "cycles_done", "eta_s", "wall_s", "particle_steps_per_s", "packing_reused")
@@ -25,6 +25,7 @@ def configure(p) -> None:
     add_cluster_arguments(run)
     run.add_argument("--no-packing-cache", action="store_true", help="fill and settle the pile in every run")
     run.add_argument("--no-post", action="store_true", help="skip ingest and analysis after each run")
+    add_only_argument(run)
     run.add_argument("--dashboard", nargs="?", const=":8787", metavar="ADDR",
                      help="serve the Dask dashboard (default address :8787; needs bokeh: pip install bokeh)")
     status = sub.add_parser("status", help="print the summary table of a study",
@@ -34,6 +35,12 @@ def configure(p) -> None:
     status.add_argument("--metrics", default="", metavar="NAMES",
                         help="metrics to show, comma-separated (e.g. beta_deg,P_max_N), or 'all'")
     p.set_defaults(_main=main)
+
+
+def add_only_argument(p) -> None:
+    p.add_argument("--only", action="append", metavar="KEY=VALUE",
+                   help="run only the runs whose scene has this value (repeatable, all must hold), "
+                        "e.g. --only model.seed=4 --only material.rolling_friction=0.9")
 
 
 def add_cluster_arguments(p) -> None:
@@ -63,7 +70,7 @@ def main(args) -> int:
     if args.study_command == "status":
         print_table(summary_table(study, args.runs), args.metrics)
         return 0
-    study = with_cluster_options(study, args)
+    study = with_cluster_options(selected(study, args.only), args)
     for dup in study.duplicates:
         print(f"embankment study: same scene as an earlier run, left out: {dup}", file=sys.stderr)
     if args.dashboard and importlib.util.find_spec("bokeh") is None:

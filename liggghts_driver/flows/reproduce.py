@@ -21,7 +21,8 @@ from analysis.reports.reproduction import write_report
 
 from ..derived import derive
 from ..runfolder import hdf5_path
-from ..study import DEFAULT_ROOT, Study, load_study, results_dir, run_study, study_records, update_records
+from ..study import (DEFAULT_ROOT, Study, load_study, results_dir, run_study, selected, study_records,
+                     update_records)
 from ..study.results import RESULTS_DIR, core_s_all_attempts
 from .box import wedge_check
 from .postprocess import after_run
@@ -46,13 +47,13 @@ def report_path(study: Study) -> Path:
 
 
 def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, scheduler=None,
-              run: bool = True, progress=None) -> Path:
-    """Run the study's missing runs (unless run=False), measure the finished ones and write the
-    report (default `report_path(study)`, its figures in figures/<its stem>/ beside it); return
-    its path."""
+              run: bool = True, progress=None, only=None) -> Path:
+    """Run the study's missing runs (unless run=False; `only`: those that the KEY=VALUE selections
+    of `liggghts_driver.study.selected` keep), measure the finished ones and write the report (default
+    `report_path(study)`, its figures in figures/<its stem>/ beside it); return its path."""
     if run:
-        run_study(study, root, scheduler=scheduler, reuse_packing=PACKING_CACHE, after=after_run, progress=progress,
-                  runner=run_as_asked)
+        run_study(selected(study, only), root, scheduler=scheduler, reuse_packing=PACKING_CACHE, after=after_run,
+                  progress=progress, runner=run_as_asked)
     report = Path(report) if report is not None else report_path(study)
     write_report(collect(study, root), report)
     return report

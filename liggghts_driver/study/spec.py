@@ -31,15 +31,17 @@ opens the Dask cluster, `schedule` drives the study, `table` writes its summary.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
 import re
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import InvalidInput, RunInterrupted, SceneError
+from ..errors import InvalidInput, RunInterrupted, SceneError, UsageError
 from ..runner import packing_key, scene_hash
 from ..scene import NAME_RE, Scene, TomlFileProblem, apply_overrides, read_toml, scene_from_dict
 
@@ -314,3 +316,35 @@ def walltime_s(text: str) -> int | None:
     days, h, mi, s = (int(g or 0) for g in m.groups())
     total = ((days * 24 + h) * 60 + mi) * 60 + s
     return total if total > 0 else None
+
+
+def selected(study: Study, selections) -> Study:
+    """The study restricted to the runs whose scene has every `KEY=VALUE` of `selections` (dotted
+    keys as in a study file, values read as TOML: `model.seed=4`, `material.rolling_friction=0.9`,
+    `bulldozer.rough_face=true`); the study itself when there are none."""
+    wanted = []
+    for text in selections or ():
+        key, sep, value = text.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--only {text!r}: must be KEY=VALUE, e.g. model.seed=4")
+        try:
+            parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            parsed = value.strip()
+        wanted.append((text, key.strip().split("."), parsed))
+    if not wanted:
+        return study
+
+    def value_of(run, path, text):
+        node = run.scene.to_dict()
+        for part in path:
+            if not isinstance(node, dict) or part not in node:
+                raise UsageError(f"--only {text!r}: {'.'.join(path)} names no field of the study's scenes")
+            node = node[part]
+        return node
+
+    runs = tuple(r for r in study.runs if all(value_of(r, path, text) == v for text, path, v in wanted))
+    if not runs:
+        raise UsageError(f"--only {' '.join(t for t, _, _ in wanted)}: selects none of the study's "
+                         f"{len(study.runs)} runs")
+    return dataclasses.replace(study, runs=runs)
