@@ -461,7 +461,10 @@ def test_the_trend_toward_the_domains_edge_recovers_a_prescribed_line_and_needs_
     t = toward_the_edge(runs, materials).set_index("observable")
     assert list(t.index) == ["bulk_flux_share", "share_bulk"]   # the drift is not measured
     flux = t.loc["bulk_flux_share"]
-    assert flux["n"] == 12 and flux["settings"] == 3 and flux["span_deg"] == (40.0, 90.0)
+    assert flux["n"] == 12 and flux["settings"] == 3 and flux["span_deg"] == (40.0, 90.0) and flux["at_ceiling"] == 0
     assert abs(flux["per_10_deg"] - 0.04) < 3 * flux["se"] and flux["p"] < 1e-6
     assert t.loc["share_bulk", "p"] > 0.01   # no trend prescribed
     assert toward_the_edge(runs[runs["material"] != "c"], materials).empty   # two settings: no line
+    capped = runs.assign(bulk_flux_share=runs["bulk_flux_share"].clip(upper=0.8))   # the 90 deg runs reach 0.86
+    capped.loc[capped["bulk_flux_share"] >= 0.8, "bulk_flux_share"] = 1.0
+    assert toward_the_edge(capped, materials).set_index("observable").loc["bulk_flux_share", "at_ceiling"] == 4

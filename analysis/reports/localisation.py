@@ -81,7 +81,9 @@ def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
         if len(np.unique(x)) < 3 or len(x) < 4:
             continue
         fit = stats.linregress(x, y)
-        rows.append({"observable": col, "name": name, "unit": unit, "per_10_deg": 10 * fit.slope,
+        # the circulation's share is 1 wherever a layer carries none of the paper's sense: a ceiling
+        ceiling = int(np.sum(y >= 1.0)) if col == "bulk_flux_share" else 0
+        rows.append({"observable": col, "name": name, "unit": unit, "per_10_deg": 10 * fit.slope, "at_ceiling": ceiling,
                      "se": 10 * fit.stderr, "p": float(fit.pvalue), "n": int(len(x)),
                      "settings": int(runs.loc[ok, "material"].nunique()),
                      "span_deg": (float(x.min()), float(x.max()))})
@@ -90,7 +92,9 @@ def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
 
 def _trend_words(trend: pd.DataFrame) -> str:
     return "; ".join(f"{r.name} {r.per_10_deg:+.3g} +/- {r.se:.2g}{r.unit} per 10 deg (SE; p = {r.p:.2g} against no trend, "
-                     f"{r.n} runs of {r.settings} settings, {r.span_deg[0]:.0f} to {r.span_deg[1]:.0f} deg)"
+                     f"{r.n} runs of {r.settings} settings, {r.span_deg[0]:.0f} to {r.span_deg[1]:.0f} deg"
+                     + (f"; {r.at_ceiling} at the measure's ceiling 1, where a layer carries none of the paper's "
+                        "sense" if r.at_ceiling else "") + ")"
                      for r in trend.itertuples())
 
 
