@@ -95,3 +95,16 @@ def test_the_runs_against_a_theory_reach_the_power_they_promise_in_a_simulation(
             hits += t > stats.t.ppf(0.975, k - 1)
         return hits / trials
     assert power(n) >= 0.75 and power(n - 1) < power(n)
+
+
+def test_large_effects_need_the_fewest_runs_where_scipys_noncentral_t_gives_nan():
+    from analysis.physics.design import _two_sided_power
+
+    # scipy's nct.cdf of the far tail is NaN from a noncentrality of about 10: a power of NaN read
+    # as "not reached" asked 5 runs for an effect of 9.6 SD and 2 for 10
+    effects = np.linspace(1.0, 40.0, 79)
+    runs = [runs_for_difference(1.0, e, two_sample=True) for e in effects]
+    assert runs == sorted(runs, reverse=True) and runs[-1] == 2
+    assert runs_for_difference(1.4, 13.5, two_sample=True) == 2
+    powers = [_two_sided_power(nc, dof, 0.05) for nc in (10.0, 20.0, 60.0) for dof in (2, 6, 26)]
+    assert all(np.isfinite(powers)) and all(0.99 < p <= 1.0 for p in powers)

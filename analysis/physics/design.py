@@ -48,9 +48,15 @@ def runs_for_difference(sd: float, delta: float, *, two_sample: bool = False, al
 
 
 def _two_sided_power(nc: float, dof: int, alpha: float) -> float:
-    """Power of a two-sided t-test at `alpha` whose statistic is noncentral t (`nc`, `dof`)."""
+    """Power of a two-sided t-test at `alpha` whose statistic is noncentral t (`nc`, `dof`).
+    scipy's noncentral t gives NaN for the far tail once it is tiny (nc of about 10 and more):
+    that tail is then 0, and a NaN near tail falls back to the normal approximation."""
+    nc = abs(nc)
     crit = stats.t.ppf(1 - alpha / 2, dof)
-    return float(stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc))
+    near, far = stats.nct.sf(crit, dof, nc), stats.nct.cdf(-crit, dof, nc)
+    if not np.isfinite(near):
+        near = stats.norm.sf(crit - nc)
+    return float(near + (far if np.isfinite(far) else 0.0))
 
 
 def _fewest(reaches, start: int = 2) -> int | None:
