@@ -114,13 +114,14 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
         if new_cycles < old_cycles:
             raise InvalidInput(f"{directory} holds a finished run of {old_cycles} cycles: [bulldozer] cycles = "
                                f"{new_cycles} cannot shorten it (use --force to run it again, or another --out)")
+    steps = kept(directory)
     if not same_rest:
-        if kept(directory):
+        if steps:
             raise InvalidInput(f"{directory} holds an unfinished run of a different scene, with checkpoints: "
                                "resuming it would mix two scenes; --from-scratch discards it and starts this one")
         return Plan()
     spc = steps_per_cycle(d)
-    for step in reversed(kept(directory)):
+    for step in reversed(steps):
         if step % spc or step >= d.cycle_steps:
             continue
         if _consistent(directory, scene, d, step):
@@ -129,14 +130,14 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
         raise InvalidInput(f"{directory}: the finished run has no checkpoint at its last cycle to extend from "
                            "(it was run before checkpoints existed, or they were removed); use --force to run "
                            f"{new_cycles} cycles from the start")
-    beyond = [step for step in kept(directory) if step >= d.cycle_steps]
+    beyond = [step for step in steps if step >= d.cycle_steps]
     if beyond:   # starting again would discard a run that already got further than asked
         raise InvalidInput(f"{directory} holds an unfinished run with a checkpoint at cycle {max(beyond) // spc}: "
                            f"[bulldozer] cycles = {new_cycles} cannot shorten it (resume it with at least "
                            f"{max(beyond) // spc + 1} cycles, or --from-scratch to discard it)")
-    if kept(directory):   # its dumps do not reach any checkpoint: starting again would discard them
+    if steps:   # its dumps do not reach any checkpoint: starting again would discard them
         raise InvalidInput(f"{directory} holds an unfinished run whose checkpoints (at cycle "
-                           f"{', '.join(str(s // spc) for s in kept(directory))}) its dumps and force series do not "
+                           f"{', '.join(str(s // spc) for s in steps)}) its dumps and force series do not "
                            "reach, so it cannot resume; --from-scratch discards it and starts again")
     return Plan()
 

@@ -121,7 +121,7 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
     words, closes, settled, sides = [], [], False, []
     for c in compared:
         high = c["high"]
-        edge, p_edge, side = _domain_edge(high)
+        edge, p_edge, side = c["edge"]
         sides.append(side)
         text = (f"{high['setting']}: 2 phi + phi_w = {edge:.0f} deg ({side}"
                 + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
@@ -152,7 +152,8 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
 
 def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) -> dict | None:
     """The bulk share of `high`'s runs against the base's: its paragraph and finding; returns
-    {"high", "flux": (base's, high's, Welch) or None} for the answers (None without 2 runs a side)."""
+    {"high", "edge": `_domain_edge(high)`, "flux": (base's, high's, Welch) or None} for the answers
+    (None without 2 runs a side)."""
     def sides(col):
         """`col` of the base's runs and of `high`'s, each without NaN (empty where it is not measured)."""
         return tuple(compare.loc[compare["setting"] == m["setting"]].get(col, pd.Series(dtype=float)).dropna()
@@ -192,7 +193,7 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
                                                        else "no drift resolved") + ".")
     doc.p(text)
     doc.finding("Localised or bulk flow: " + text)
-    return {"high": high, "flux": flux}
+    return {"high": high, "edge": (edge, p_edge, side), "flux": flux}
 
 
 def slope_drift(per_cycle: dict, runs: pd.DataFrame) -> pd.Series:

@@ -292,8 +292,8 @@ def _second_regime(ctx: Context) -> tuple[str, str]:
         t = mat["theory"]
         if mat["is_base"] or t is None or t["cyclic_reason"]:
             continue
-        g = mat["runs"]
-        g = g[(g["drive"] == "wall") & (g["lid_kg"] == 0)]
+        g = mat["runs"]   # flat and free (`calibrate`)
+        g = g[g["drive"] == "wall"]
         v, beta_c, sd = g["beta_steady_deg"].dropna(), t["beta_cyclic_deg"], mat["beta_cyclic_sd"]
         if v.empty:
             continue

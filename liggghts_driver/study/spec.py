@@ -335,15 +335,19 @@ def selected(study: Study, selections) -> Study:
     if not wanted:
         return study
 
-    def value_of(run, path, text):
-        node = run.scene.to_dict()
+    def value_of(scene: dict, path, text):
+        node = scene
         for part in path:
             if not isinstance(node, dict) or part not in node:
                 raise UsageError(f"--only {text!r}: {'.'.join(path)} names no field of the study's scenes")
             node = node[part]
         return node
 
-    runs = tuple(r for r in study.runs if all(value_of(r, path, text) == v for text, path, v in wanted))
+    def keeps(run) -> bool:
+        scene = run.scene.to_dict()
+        return all(value_of(scene, path, text) == v for text, path, v in wanted)
+
+    runs = tuple(r for r in study.runs if keeps(r))
     if not runs:
         raise UsageError(f"--only {' '.join(t for t, _, _ in wanted)}: selects none of the study's "
                          f"{len(study.runs)} runs")
