@@ -119,7 +119,9 @@ def _error_line(*paths: Path) -> str | None:
 ERROR_MEANINGS = (
     ("ERROR: Lost atoms", "a grain left the box through a wall, the floor or the top (this build prints the "
                           "current count twice), squeezed through under a large force: a stiffer material "
-                          "(a smaller [numerics] max_overlap) holds it"),
+                          "(a smaller [numerics] max_overlap) holds that; if the log's largest overlap "
+                          "(maxdelta) grew to a good part of a diameter at a small wall force, stiffness "
+                          "does not help (a lower contact or rolling friction does)"),
 )
 
 

@@ -128,15 +128,18 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     per_cycle = {r: {"beta_deg": pd.Series(17.0 + 0.1 * np.arange(20), index=np.arange(20))} for r in strong["run_id"]}
     theory = predict(26.0, 10.0)
     materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0)},
-                 "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "theory": theory,
+                 "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
                             "beta_cyclic_sd": 0.5, "runs": strong}}
     ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
     words, close = _second_regime(ctx)
     p = stats.ttest_1samp([18.0, 19.0, 17.0], theory["beta_cyclic_deg"]).pvalue  # with a theory SD of 0.5: larger
     assert f"strong (phi 26.0 deg): flat start 18 +/- 2.5 (n = 3) deg against its beta_cyclic " \
            f"{theory['beta_cyclic_deg']:.1f} +/- 0.5, p = " in words
-    assert float(words.split("p = ")[1].split(" ")[0]) > p
+    assert float(words.split("p = ")[1].split(",")[0]) > p
     assert "drifting 0.1 +/- 0 (n = 3) deg/cycle" in words   # the prescribed 0.1 deg a cycle over the window
+    # and against its phi: 8 deg below, SE 0.577 and phi's 1.0 in quadrature, t = 6.93 on 2 dof
+    p_phi = 2 * stats.t.sf(8.0 / np.hypot(np.std([18.0, 19.0, 17.0], ddof=1) / np.sqrt(3), 1.0), 2)
+    assert f", and its phi 26.0 +/- 1.0, p = {p_phi:.2g} (drifting" in words and p_phi < 0.05
     # h0 - (L/2) tan(beta) = 0 at atan(2 h0 / L) = 24.4 deg
     assert "holds no equal-mass start steeper than 24.4 deg" in close
     doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)

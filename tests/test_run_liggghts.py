@@ -267,5 +267,6 @@ def test_an_error_line_whose_words_mislead_is_quoted_with_its_meaning():
     lost = "ERROR: Lost atoms: original 2601 current 2601 (./src/thermo.cpp:445)"
     assert explained(lost).startswith(lost + ": a grain left the box")
     assert "[numerics] max_overlap" in explained(lost)
+    assert "maxdelta" in explained(lost)   # the case a stiffer material does not hold, named by the log's column
     other = "ERROR: Unknown command: no_such_style (./src/input.cpp:255)"
     assert explained(other) == other

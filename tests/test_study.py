@@ -661,17 +661,34 @@ def test_only_selects_the_runs_whose_scene_has_every_value_asked_and_names_a_bad
 
     study = load_study(study_file("campaign"))
     seed4 = selected(study, ["model.seed=4"])
-    assert len(seed4.runs) == len(study.runs) // 4 and {r.scene.model.seed for r in seed4.runs} == {4}
+    assert [r.id for r in seed4.runs] == [r.id for r in study.runs if r.scene.model.seed == 4] and len(seed4.runs) >= 10
     edge = selected(study, ["model.seed=3", "material.rolling_friction=0.9", "bulldozer.rough_face=true"])
     assert [r.id for r in edge.runs] == [r.id for r in study.runs if r.scene.model.seed == 3
                                          and r.scene.material.rolling_friction == 0.9]
     assert len(edge.runs) == 1 and edge.name == study.name   # same study: same folders and result files
     assert selected(study, None) is study
     for bad, says in (("model.seed", "must be KEY=VALUE"), ("model.sed=4", "model.sed names no field"),
-                      ("model.seed=9", "selects none of the study's 40 runs")):
+                      ("model.seed=99", f"selects none of the study's {len(study.runs)} runs")):
         with pytest.raises(UsageError, match=says):
             selected(study, [bad])
     # before any LIGGGHTS starts, with the exit code of bad input
     cli = subprocess.run([sys.executable, "-m", "liggghts_driver.cli", "study", "run", str(study.path),
                           "--only", "model.sed=4", "--runs", str(tmp_path)], capture_output=True, text=True)
     assert cli.returncode == 2 and "model.sed names no field" in cli.stderr and not any(tmp_path.iterdir())
+
+
+def test_an_entry_s_own_list_for_a_grid_key_adds_seeds_to_that_setting_only_with_the_same_ids(study_dir):
+    kw = dict(grid={"model.seed": [1, 2]}, runs=[{"bulldozer.amplitude_m": 0.003}, {"bulldozer.amplitude_m": 0.004}])
+    before = load_study(write_study(study_dir / "a.toml", **kw)).runs
+    path = write_study(study_dir / "b.toml", grid={"model.seed": [1, 2]}, runs=[
+        {"bulldozer.amplitude_m": 0.003}, {"bulldozer.amplitude_m": 0.004, "model.seed": [1, 2, 3, 4]}])
+    path.write_text('order = "grid-first"\n' + path.read_text())
+    after = load_study(path).runs
+    assert [(r.scene.model.seed, r.scene.bulldozer.amplitude_m) for r in after] == [
+        (1, 0.003), (1, 0.004), (2, 0.003), (2, 0.004), (3, 0.004), (4, 0.004)]
+    assert {r.id for r in before} <= {r.id for r in after}
+    path.write_text(path.read_text().replace("[1, 2, 3, 4]", "3"))
+    with pytest.raises(StudyError) as err:
+        load_study(path)
+    bad = [p for p in err.value.problems if p[2] == "runs[1].model.seed"]
+    assert bad and bad[0][3] == 3 and "non-empty list" in bad[0][4]

@@ -299,9 +299,12 @@ def _second_regime(ctx: Context) -> tuple[str, str]:
             continue
         test = (f", p = {compare_to_theory(v, beta_c, sd).p_value:.2g}" if len(v) > 1 and np.isfinite(sd) else
                 ", untested: phi's interval reaches where no cyclic solution exists" if len(v) > 1 else "")
+        phi, phi_se = mat["phi"], mat["phi_err"]
+        against_phi = (f", and its phi {phi:.1f} +/- {phi_se:.1f}, p = {compare_to_theory(v, phi, phi_se).p_value:.2g}"
+                       if len(v) > 1 and np.isfinite(phi_se) else "")
         drift = slope_drift(ctx.per_cycle, g).dropna()
-        words.append(f"{mat['setting']} (phi {mat['phi']:.1f} deg): flat start {_pm(v)} deg against its beta_cyclic "
-                     f"{beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test
+        words.append(f"{mat['setting']} (phi {phi:.1f} deg): flat start {_pm(v)} deg against its beta_cyclic "
+                     f"{beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test + against_phi
                      + (f" (drifting {_pm(drift)} deg/cycle over its window)" if len(drift) else ""))
         h0, length = float(g["h0_nominal_m"].iloc[0]), float(g["length_m"].iloc[0])
         steepest = math.degrees(math.atan(2 * h0 / length))

@@ -4,9 +4,12 @@ A study file (TOML) names a base scene and the overrides applied to it, by dotte
 
     base = "../demo.toml"                     # relative to the study file
     [grid]                                    # every combination (cartesian product)
-    "bulldozer.amplitude_m" = [0.005, 0.01]
+    "model.seed" = [1, 2, 3]
     [[runs]]                                  # explicit override tables, each combined with the grid
     "material.wall_friction_deg" = 0
+    [[runs]]                                  # a [grid] key's own list replaces the grid's for one entry
+    "bulldozer.amplitude_m" = 0.02
+    "model.seed" = [1, 2, 3, 4, 5, 6]
     [cluster]                                 # kind = local | slurm | pbs, workers, cores, memory, ...
 
 Runs go in the order [[runs]] x [grid] (each [[runs]] entry with every grid combination), or with
@@ -226,8 +229,10 @@ def flatten(table: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def _override_sets(grid, runs, problems, grid_first: bool = False) -> list[dict[str, Any]]:
-    """[[runs]] x [grid], in file order (`grid_first`: [grid] x [[runs]]); one empty set when
-    neither is given (the base alone)."""
+    """[[runs]] x [grid], in file order (`grid_first`: [grid] x [[runs]], the k-th combination of
+    every entry before the (k+1)-th of any); one empty set when neither is given (the base alone).
+    A [[runs]] entry may give a [grid] key a list of its own, which replaces the grid's values for
+    that entry (more seeds for one setting)."""
     grid = {} if grid is None else grid
     runs = [{}] if runs is None else runs
     if not isinstance(grid, dict):
@@ -243,15 +248,19 @@ def _override_sets(grid, runs, problems, grid_first: bool = False) -> list[dict[
     runs = [flatten(r) for r in runs]
     for i, r in enumerate(runs):
         for key in r:
-            if key in grid:
-                problems.append((None, {}, f"runs[{i}].{key}", r[key], "is also in [grid]: give each key in one place"))
+            if key in grid and (not isinstance(r[key], list) or not r[key]):
+                problems.append((None, {}, f"runs[{i}].{key}", r[key],
+                                 "is also in [grid]: give a non-empty list, which replaces the grid's values for this entry"))
     if problems:
         return []
-    keys = list(grid)
-    combos = list(itertools.product(*grid.values()))
+    per_entry = []
+    for r in runs:
+        own = {**grid, **{k: v for k, v in r.items() if k in grid}}
+        fixed = {k: v for k, v in r.items() if k not in grid}
+        per_entry.append([{**fixed, **dict(zip(own, combo))} for combo in itertools.product(*own.values())])
     if grid_first:
-        return [{**r, **dict(zip(keys, combo))} for combo in combos for r in runs]
-    return [{**r, **dict(zip(keys, combo))} for r in runs for combo in combos]
+        return [sets[k] for k in range(max(map(len, per_entry))) for sets in per_entry if k < len(sets)]
+    return [s for sets in per_entry for s in sets]
 
 
 def _expand(base: dict, combos, cluster: ClusterSpec, problems) -> tuple[list[StudyRun], list[str]]:
