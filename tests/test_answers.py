@@ -134,14 +134,30 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     words, close = _second_regime(ctx)
     p = stats.ttest_1samp([18.0, 19.0, 17.0], theory["beta_cyclic_deg"]).pvalue  # with a theory SD of 0.5: larger
     assert f"strong (phi 26.0 deg): flat start 18 +/- 2.5 (n = 3) deg against its beta_cyclic " \
-           f"{theory['beta_cyclic_deg']:.1f} +/- 0.5, p = " in words
-    assert float(words.split("p = ")[1].split(",")[0]) > p
-    assert "drifting 0.1 +/- 0 (n = 3) deg/cycle" in words   # the prescribed 0.1 deg a cycle over the window
+           f"{theory['beta_cyclic_deg']:.1f} +/- 0.5 (p = " in words
+    assert float(words.split("p = ")[1].split(")")[0]) > p
+    assert ", drifting 0.1 +/- 0 (n = 3) deg/cycle" in words   # the prescribed 0.1 deg a cycle over the window
     # and against its phi: 8 deg below, SE 0.577 and phi's 1.0 in quadrature, t = 6.93 on 2 dof
     p_phi = 2 * stats.t.sf(8.0 / np.hypot(np.std([18.0, 19.0, 17.0], ddof=1) / np.sqrt(3), 1.0), 2)
-    assert f", and its phi 26.0 +/- 1.0, p = {p_phi:.2g} (drifting" in words and p_phi < 0.05
+    assert f" and its phi 26.0 +/- 1.0 (p = {p_phi:.2g}), drifting" in words and p_phi < 0.05
     # h0 - (L/2) tan(beta) = 0 at atan(2 h0 / L) = 24.4 deg
     assert "holds no equal-mass start steeper than 24.4 deg" in close
+    # a setting without a cyclic solution: tested against its phi and its joint-fit phi only, no box to close
+    edge = strong.assign(run_id=["e1", "e2", "e3"], beta_steady_deg=[30.0, 33.0, 36.0])
+    per_cycle.update({r: per_cycle["s1"] for r in edge["run_id"]})
+    joint = {"phi_deg": 33.0, "phi_sd_deg": 4.0, "at_bound": False, "n": 6}
+    materials["edge"] = {"is_base": False, "setting": "edge", "phi": 25.0, "phi_err": 1.2, "theory": predict(25.0, 42.0),
+                         "beta_cyclic_sd": float("nan"), "runs": edge, "joint": joint}
+    assert materials["edge"]["theory"]["cyclic_reason"]
+    words, close = _second_regime(ctx)
+    p_joint = 2 * stats.t.sf(0.0 / np.hypot(np.std([30.0, 33.0, 36.0], ddof=1) / np.sqrt(3), 4.0), 2)
+    assert ("edge (phi 25.0 deg): flat start 33 +/- 7.5 (n = 3) deg (no beta_cyclic at its mean phi) against its phi "
+            "25.0 +/- 1.2 (p = ") in words
+    assert f" and its joint-fit phi 33.0 +/- 4.0 (n = 6; p = {p_joint:.2g}), drifting" in words and p_joint == 1.0
+    assert "edge:" not in close and close.count("its box") == 1
+    joint["at_bound"] = True
+    assert "its joint-fit phi 33.0 (n = 6, at the fit's bound: untested)" in _second_regime(ctx)[0]
+    del materials["edge"]
     doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
     _slope_answer(doc, ctx, starts, _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, 0.2)]))
     (a,) = doc.answers

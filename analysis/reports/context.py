@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from analysis.physics.calibration import cyclic_uncertainty
+from analysis.physics.calibration import cyclic_uncertainty, fit_angles
 from analysis.physics.coulomb import predict
 
 
@@ -35,6 +35,8 @@ class Measured:
     # phi (deg) of each seed of a calibration apart from the runs, by material (the runs' `material`
     # value; None: the base's), and the folder they were read from
     calibration_phi_deg: dict = field(default_factory=dict)
+    # the same seeds' normalised forces, (P_passive_rel, P_active_rel) pairs by material alike
+    calibration_forces: dict = field(default_factory=dict)
     calibration_source: str = ""
     # the base pile shaken in its box (the vibrated angle of repose), one row a run: seed,
     # beta_initial_deg, beta_steady_deg, speed (m per cycle); and their folder
@@ -60,7 +62,8 @@ class Context:
     def of(cls, m: Measured) -> "Context":
         runs = m.runs
         ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
-        return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source),
+        return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source,
+                                                                 m.calibration_forces),
                    m.per_cycle, m.analyses, m.repose, m.repose_source)
 
     @property
@@ -83,20 +86,28 @@ def _beta_cyclic_sd(phi, phi_w, phi_se, theory) -> float:
         return float("nan")
 
 
-def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibration_source: str = "") -> dict:
+def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibration_source: str = "",
+              calibration_forces: dict | None = None) -> dict:
     """Per material: phi from the first cycle of its flat, free runs at the reference stroke
     (mean, SE and the seeds' values), phi_w the contact wall friction, Coulomb's prediction and
     the uncertainty of beta_cyclic propagated from phi's. Where a material has seeds of a
     calibration of its own (`calibration_phi_deg[material]`, the base's also under None; read from
     `calibration_source`), they replace the runs' first cycles: more seeds of the same measurement,
-    made apart from the runs."""
-    out, calibration = {}, calibration_phi_deg or {}
+    made apart from the runs. `joint` is the joint fit of phi and phi_w to the same seeds' forces
+    (`calibration_forces`, or the runs' first cycles; `analysis.physics.calibration.fit_angles`),
+    None with fewer than 2 seeds."""
+    out, calibration, forces = {}, calibration_phi_deg or {}, calibration_forces or {}
     flat = ref[(ref["initial_slope_deg"] == 0) & (ref["lid_kg"] == 0)]
     for material, g in flat.groupby("material", sort=False):
         is_base = bool(g["base_material"].iloc[0])
         seeds = calibration.get(material, ()) + (calibration.get(None, ()) if is_base else ())
         own = len(seeds) > 0
         phi = pd.Series(seeds, dtype=float) if own else g["calib_phi_from_ratio_deg"].dropna()
+        if own:
+            pairs = forces.get(material, ()) + (forces.get(None, ()) if is_base else ())
+        else:
+            cols = [c for c in ("calib_P_passive_rel", "calib_P_active_rel") if c in g]
+            pairs = list(g[cols].dropna().itertuples(index=False, name=None)) if len(cols) == 2 else []
         phi_w = float(g["wall_friction_deg"].iloc[0])
         mean_phi = float(phi.mean()) if len(phi) else float("nan")
         theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None
@@ -104,8 +115,20 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
             "is_base": is_base, "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
             "phi_values": phi.to_numpy(), "runs": g, "theory": theory,
             "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory),
+            "joint": _joint(pairs),
             "source": calibration_source if own else "the first cycle of these runs"}
     return out
+
+
+def _joint(pairs) -> dict | None:
+    """`fit_angles` over (P_passive_rel, P_active_rel) pairs; None with fewer than 2 or no spread."""
+    if len(pairs) < 2:
+        return None
+    p_passive, p_active = zip(*pairs)
+    try:
+        return fit_angles(p_passive, p_active)
+    except ValueError:
+        return None
 
 
 def _starts(ctx: Context) -> pd.DataFrame:

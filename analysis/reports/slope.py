@@ -284,28 +284,37 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
 
 def _second_regime(ctx: Context) -> tuple[str, str]:
     """Question 1 in the other friction regimes, where only flat starts were run: (their steady
-    slopes against their own beta_cyclic, for the answer; why no sloped start was run and what
-    it would take, for what would close it). An equal-mass start pivoted at L/2 meets the wall at
-    h0 - (L/2) tan(beta), so in a box of length L no such start is steeper than atan(2 h0 / L)."""
+    slopes against their own beta_cyclic where they have one, their phi and their joint-fit phi,
+    for the answer; why no sloped start was run and what it would take, for what would close it).
+    An equal-mass start pivoted at L/2 meets the wall at h0 - (L/2) tan(beta), so in a box of
+    length L no such start is steeper than atan(2 h0 / L)."""
     words, closes = [], []
     for mat in ctx.materials.values():
         t = mat["theory"]
-        if mat["is_base"] or t is None or t["cyclic_reason"]:
+        if mat["is_base"] or t is None:
             continue
         g = mat["runs"]   # flat and free (`calibrate`)
         g = g[g["drive"] == "wall"]
-        v, beta_c, sd = g["beta_steady_deg"].dropna(), t["beta_cyclic_deg"], mat["beta_cyclic_sd"]
+        v = g["beta_steady_deg"].dropna()
         if v.empty:
             continue
-        test = (f", p = {compare_to_theory(v, beta_c, sd).p_value:.2g}" if len(v) > 1 and np.isfinite(sd) else
-                ", untested: phi's interval reaches where no cyclic solution exists" if len(v) > 1 else "")
         phi, phi_se = mat["phi"], mat["phi_err"]
-        against_phi = (f", and its phi {phi:.1f} +/- {phi_se:.1f}, p = {compare_to_theory(v, phi, phi_se).p_value:.2g}"
-                       if len(v) > 1 and np.isfinite(phi_se) else "")
+        parts = []
+        if not t["cyclic_reason"]:
+            beta_c, sd = t["beta_cyclic_deg"], mat["beta_cyclic_sd"]
+            test = (f" (p = {compare_to_theory(v, beta_c, sd).p_value:.2g})" if len(v) > 1 and np.isfinite(sd) else
+                    " (untested: phi's interval reaches where no cyclic solution exists)" if len(v) > 1 else "")
+            parts.append(f"beta_cyclic {beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test)
+        parts.append(f"phi {phi:.1f}" + (f" +/- {phi_se:.1f} (p = {compare_to_theory(v, phi, phi_se).p_value:.2g})"
+                                         if len(v) > 1 and np.isfinite(phi_se) else ""))
+        parts += _against_joint(v, mat.get("joint"))
         drift = slope_drift(ctx.per_cycle, g).dropna()
-        words.append(f"{mat['setting']} (phi {phi:.1f} deg): flat start {_pm(v)} deg against its beta_cyclic "
-                     f"{beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test + against_phi
-                     + (f" (drifting {_pm(drift)} deg/cycle over its window)" if len(drift) else ""))
+        words.append(f"{mat['setting']} (phi {phi:.1f} deg): flat start {_pm(v)} deg"
+                     + (" (no beta_cyclic at its mean phi)" if t["cyclic_reason"] else "")
+                     + " against its " + (", its ".join(parts[:-1]) + " and its " if len(parts) > 1 else "") + parts[-1]
+                     + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else ""))
+        if t["cyclic_reason"]:
+            continue
         h0, length = float(g["h0_nominal_m"].iloc[0]), float(g["length_m"].iloc[0])
         steepest = math.degrees(math.atan(2 * h0 / length))
         closes.append(f"{mat['setting']}: its box ({length:g} m, for its cyclic wedge) holds no equal-mass start "
@@ -317,7 +326,18 @@ def _second_regime(ctx: Context) -> tuple[str, str]:
         return "", ("a second friction regime: no sloped start measured outside the base material (the regime's "
                     "starts at its own beta_cyclic and steeper, with as many runs per start)")
     return ("; the second friction regime, flat starts only: " + "; ".join(words),
-            "a second friction regime's sloped starts: none measured; " + "; ".join(closes))
+            "a second friction regime's sloped starts: none measured" + "".join(f"; {c}" for c in closes))
+
+
+def _against_joint(values, joint: dict | None) -> list[str]:
+    """An ensemble of slopes against the joint fit's phi with its standard uncertainty (t, n - 1
+    dof), as a list of at most one phrase; untested where the fit sits on its search domain's bound."""
+    if joint is None or joint["phi_sd_deg"] is None or len(values) < 2:
+        return []
+    if joint["at_bound"]:
+        return [f"joint-fit phi {joint['phi_deg']:.1f} (n = {joint['n']}, at the fit's bound: untested)"]
+    p = compare_to_theory(values, joint["phi_deg"], joint["phi_sd_deg"]).p_value
+    return [f"joint-fit phi {joint['phi_deg']:.1f} +/- {joint['phi_sd_deg']:.1f} (n = {joint['n']}; p = {p:.2g})"]
 
 
 def _phi_w_sensitivity(mat) -> float:

@@ -151,33 +151,38 @@ def collect(study: Study, root=DEFAULT_ROOT):
             other = roles(load_study(path))
             projections[f"The `{scale}` study (`{_display(path)}`)"] = (
                 len(other), float(other["particle_steps_estimate"].sum()))
-    phi, source = calibration_phi(study, root)
+    phi, forces, source = calibration_phi(study, root)
     repose, repose_source = repose_runs(study, root)
     return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
                     _display(study.directory(root)), missing, projections,
                     results=_display(results_dir(study, root)), calibration_phi_deg=phi,
-                    calibration_source=source, repose=repose, repose_source=repose_source)
+                    calibration_forces=forces, calibration_source=source, repose=repose, repose_source=repose_source)
 
 
-def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, str]:
+def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, str]:
     """phi (deg) of each seed of the study's own calibrations (`calibration` in the study file:
     `<root>/results/<name>/seeds-*.json`, written by `embankment calibrate --json`) by the material
-    they calibrate (`material_of` their `scene`; None for a file without one: the base pile's), and
-    where they were read from; ({}, "") for a study without one."""
+    they calibrate (`material_of` their `scene`; None for a file without one: the base pile's); the
+    seeds' forces (P_passive_rel, P_active_rel) by material alike, for the joint fit of phi and
+    phi_w; and where they were read from. ({}, {}, "") for a study without one."""
     if study.calibration is None:
-        return {}, ""
+        return {}, {}, ""
     folder = Path(root) / RESULTS_DIR / study.calibration
     files = sorted(folder.glob("seeds-*.json"))
     if not files:
         raise FileNotFoundError(f"study {study.name}: calibration = {study.calibration!r} names {folder}, "
                                 "which holds no seeds-*.json (embankment calibrate ... --json)")
     phi: dict = {}
+    forces: dict = {}
     for f in files:
         data = json.loads(f.read_text())
         key = material_of(data["scene"]) if "scene" in data else None
         phi[key] = phi.get(key, ()) + tuple(float(r["phi_from_ratio_deg"]) for r in data["runs"]
                                             if r.get("phi_from_ratio_deg") is not None)
-    return phi, _display(folder)
+        forces[key] = forces.get(key, ()) + tuple((float(r["P_passive_rel"]), float(r["P_active_rel"]))
+                                                  for r in data["runs"]
+                                                  if r.get("P_passive_rel") is not None and r.get("P_active_rel") is not None)
+    return phi, forces, _display(folder)
 
 
 REPOSE_COLUMNS = ("seed", "amplitude_m", "period_s", "beta_initial_deg", "beta_steady_deg", "speed")
