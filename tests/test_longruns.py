@@ -251,6 +251,36 @@ def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp
     assert "until_steady" not in fresh  # started again: its earlier checks are of another run
 
 
+
+@pytest.mark.liggghts
+def test_a_study_run_refuses_an_unfinished_run_that_cannot_go_on_and_from_scratch_starts_it_again(tiny_dict, tmp_path):
+    import subprocess
+    import sys
+
+    from liggghts_driver.study import load_study
+    from tests.test_study import write_scene, write_study
+
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    study = load_study(write_study(tmp_path / "s.toml", cluster={"workers": 1}, grid={"bulldozer.cycles": [2]}))
+    (r,) = study.runs
+    folder = study.directory(tmp_path / "runs") / r.id
+    folder.mkdir(parents=True)
+    # a failed attempt that left a checkpoint at cycle 1 and none of its dumps
+    write_manifest(folder, {"status": "failed", "scene": r.scene.to_dict()})
+    checkpoint = folder / f"checkpoint.{derive(r.scene).cycle_steps // 2}.restart"
+    checkpoint.write_bytes(b"x")
+    cli = [sys.executable, "-m", "liggghts_driver.cli", "study", "run", str(study.path), "--runs", str(tmp_path / "runs"),
+           "--no-post"]
+    refused = subprocess.run(cli, capture_output=True, text=True, cwd=tmp_path)
+    assert refused.returncode == 1 and read_manifest(folder)["status"] == "failed"
+    assert f"{r.id} failed: " in refused.stdout and "--from-scratch discards it" in refused.stdout
+    assert checkpoint.read_bytes() == b"x"   # nothing discarded
+    again = subprocess.run(cli + ["--from-scratch"], capture_output=True, text=True, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    m = read_manifest(folder)
+    assert m["status"] == "done" and m["resumed_from_cycle"] is None and m["scene"]["bulldozer"]["cycles"] == 2
+
+
 # ---------------------------------------------------------------- the stiffness from the overlap budget
 
 def _without_modulus(tiny_dict, overrides=None):

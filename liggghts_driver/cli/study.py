@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.util
 import shutil
 import sys
@@ -26,6 +27,9 @@ def configure(p) -> None:
     run.add_argument("--no-packing-cache", action="store_true", help="fill and settle the pile in every run")
     run.add_argument("--no-post", action="store_true", help="skip ingest and analysis after each run")
     add_only_argument(run)
+    run.add_argument("--from-scratch", action="store_true",
+                     help="start the unfinished runs again from the fill instead of resuming them (finished "
+                          "runs are still skipped; with --only, just those)")
     run.add_argument("--dashboard", nargs="?", const=":8787", metavar="ADDR",
                      help="serve the Dask dashboard (default address :8787; needs bokeh: pip install bokeh)")
     status = sub.add_parser("status", help="print the summary table of a study",
@@ -78,7 +82,8 @@ def main(args) -> int:
     if args.dashboard and args.scheduler:
         raise UsageError(f"--dashboard with --scheduler {args.scheduler}: that scheduler serves its own dashboard")
     result = run_study(study, args.runs, scheduler=args.scheduler, reuse_packing=not args.no_packing_cache,
-                       after=None if args.no_post else after_run, dashboard=args.dashboard, runner=run_as_asked)
+                       after=None if args.no_post else after_run, dashboard=args.dashboard,
+                       runner=functools.partial(run_as_asked, from_scratch=True) if args.from_scratch else run_as_asked)
     table = result.table
     counts = table["status"].value_counts().to_dict()
     print(f"study folder: {study.directory(args.runs)}")
