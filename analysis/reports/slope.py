@@ -319,9 +319,9 @@ def _second_regime(ctx: Context) -> tuple[str, str]:
         steepest = math.degrees(math.atan(2 * h0 / length))
         closes.append(f"{mat['setting']}: its box ({length:g} m, for its cyclic wedge) holds no equal-mass start "
                       f"steeper than {steepest:.1f} deg (the surface would meet the floor at the wall), against its "
-                      f"beta_cyclic {beta_c:.1f}; the box grows with h0, so starts at and above it need an equal-mass "
-                      "surface pivoted nearer the wall than L/2 (`geometry.initial_slope_pivot` offers L/2 and the "
-                      "wall, which adds grains)")
+                      f"beta_cyclic {beta_c:.1f}; the box the wedge needs grows with h0 (a deeper pile does not help), "
+                      "and a plane through any point but L/2 holds another mass (nearer the wall more grains), so "
+                      "starts at and above it with the same grains need a surface other than a plane")
     if not words:
         return "", ("a second friction regime: no sloped start measured outside the base material (the regime's "
                     "starts at its own beta_cyclic and steeper, with as many runs per start)")
