@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from analysis.physics.convection import MeanField, stream_function
 from analysis.reports.measurements import (cell_speed, flow_by_region, local_exponents, power_law,
@@ -483,4 +484,11 @@ def test_the_trend_toward_the_domains_edge_recovers_a_prescribed_line_and_needs_
     assert toward_the_edge(runs[runs["material"] != "c"], materials).empty   # two settings: no line
     capped = runs.assign(bulk_flux_share=runs["bulk_flux_share"].clip(upper=0.8))   # the 90 deg runs reach 0.86
     capped.loc[capped["bulk_flux_share"] >= 0.8, "bulk_flux_share"] = 1.0
-    assert toward_the_edge(capped, materials).set_index("observable").loc["bulk_flux_share", "at_ceiling"] == 4
+    capped_flux = toward_the_edge(capped, materials).set_index("observable").loc["bulk_flux_share"]
+    assert capped_flux["at_ceiling"] == 4
+    # the rank test sees the same rise through the ceiling's ties: every 90 deg run above every other
+    ok = capped["lid_kg"] == 0
+    x = capped.loc[ok, "material"].map(lambda m: 2 * materials[m]["phi"] + materials[m]["phi_w"])
+    expected = stats.kendalltau(x, capped.loc[ok, "bulk_flux_share"])
+    assert capped_flux["tau"] == pytest.approx(expected.statistic) and capped_flux["tau_p"] == pytest.approx(expected.pvalue)
+    assert capped_flux["tau"] > 0.5 and capped_flux["tau_p"] < 1e-3 and abs(t.loc["share_bulk", "tau"]) < 0.5

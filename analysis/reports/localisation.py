@@ -68,8 +68,9 @@ EDGE_OBSERVABLES = (("bulk_flux_share", "bulk share of the circulation", ""),
 def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
     """Least-squares lines of each run's bulk shares and slope drift against the 2 phi + phi_w
     (deg) of its material (`materials[...]["phi"]`, `["phi_w"]`), over the free, wall-driven runs:
-    per observable its slope per 10 deg with SE, the t test's p against 0 (n - 2 dof), n and the
-    settings it spans; only where the runs span 3 settings and 4 runs."""
+    per observable its slope per 10 deg with SE, the t test's p against 0 (n - 2 dof), Kendall's
+    tau-b with its p (a rank test, which a measure at its ceiling or a bent trend does not mislead),
+    n and the settings it spans; only where the runs span 3 settings and 4 runs."""
     runs = runs[(runs["lid_kg"] == 0) & (runs["drive"] == "wall")]
     edge = runs["material"].map(lambda m: 2 * materials[m]["phi"] + materials[m]["phi_w"] if m in materials else np.nan)
     rows = []
@@ -81,10 +82,12 @@ def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
         if len(np.unique(x)) < 3 or len(x) < 4:
             continue
         fit = stats.linregress(x, y)
+        rank = stats.kendalltau(x, y)   # tau-b: the ties of runs at one setting, or at the ceiling
         # the circulation's share is 1 wherever a layer carries none of the paper's sense: a ceiling
         ceiling = int(np.sum(y >= 1.0)) if col == "bulk_flux_share" else 0
         rows.append({"observable": col, "name": name, "unit": unit, "per_10_deg": 10 * fit.slope, "at_ceiling": ceiling,
-                     "se": 10 * fit.stderr, "p": float(fit.pvalue), "n": int(len(x)),
+                     "se": 10 * fit.stderr, "p": float(fit.pvalue), "tau": float(rank.statistic),
+                     "tau_p": float(rank.pvalue), "n": int(len(x)),
                      "settings": int(runs.loc[ok, "material"].nunique()),
                      "span_deg": (float(x.min()), float(x.max()))})
     return pd.DataFrame(rows)
@@ -92,6 +95,7 @@ def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
 
 def _trend_words(trend: pd.DataFrame) -> str:
     return "; ".join(f"{r.name} {r.per_10_deg:+.3g} +/- {r.se:.2g}{r.unit} per 10 deg (SE; p = {r.p:.2g} against no trend, "
+                     f"Kendall's tau-b {r.tau:+.2f} with p = {r.tau_p:.2g}, "
                      f"{r.n} runs of {r.settings} settings, {r.span_deg[0]:.0f} to {r.span_deg[1]:.0f} deg"
                      + (f"; {r.at_ceiling} at the measure's ceiling 1, where a layer carries none of the paper's "
                         "sense" if r.at_ceiling else "") + ")"
