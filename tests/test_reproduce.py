@@ -492,3 +492,19 @@ def test_the_trend_toward_the_domains_edge_recovers_a_prescribed_line_and_needs_
     expected = stats.kendalltau(x, capped.loc[ok, "bulk_flux_share"])
     assert capped_flux["tau"] == pytest.approx(expected.statistic) and capped_flux["tau_p"] == pytest.approx(expected.pvalue)
     assert capped_flux["tau"] > 0.5 and capped_flux["tau_p"] < 1e-3 and abs(t.loc["share_bulk", "tau"]) < 0.5
+
+
+def test_a_settings_side_of_the_domains_edge_comes_from_t_on_its_seeds_with_the_interval():
+    from analysis.reports.localisation import _domain_edge, _edge_interval
+
+    phi = [24.5, 25.0, 25.5, 25.0]   # mean 25, SE 0.204: 2 phi + phi_w = 92, SE 0.408
+    edge, p, side, half = _domain_edge({"phi": 25.0, "phi_w": 42.0, "phi_values": phi})
+    se = 2 * np.std(phi, ddof=1) / np.sqrt(4)
+    assert edge == 92.0 and p == pytest.approx(2 * stats.t.sf(2.0 / se, 3)) and side == "outside the domain"
+    assert half == pytest.approx(stats.t.ppf(0.975, 3) * se) and _edge_interval(edge, half) == " (90.7 to 93.3, 95%)"
+    wide = _domain_edge({"phi": 25.0, "phi_w": 42.0, "phi_values": [21.0, 29.0, 25.0]})
+    assert wide[2] == "not known to lie on either side" and wide[1] > 0.05
+    inside = _domain_edge({"phi": 15.0, "phi_w": 10.0, "phi_values": [14.0, 16.0, 15.0]})
+    assert inside[2] == "inside the domain"
+    one = _domain_edge({"phi": 25.0, "phi_w": 42.0, "phi_values": [25.0]})
+    assert one[2] == "not known (one seed)" and np.isnan(one[3]) and _edge_interval(92.0, one[3]) == ""

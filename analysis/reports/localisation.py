@@ -102,17 +102,22 @@ def _trend_words(trend: pd.DataFrame) -> str:
                      for r in trend.itertuples())
 
 
-def _domain_edge(mat) -> tuple[float, float, str]:
+def _domain_edge(mat) -> tuple[float, float, str, float]:
     """2 phi + phi_w (deg) of a calibrated material, the p of Student's t that it differs from 90
-    (from phi's seeds; phi_w exact) and which side of the domain's edge that puts it on."""
+    (from phi's seeds; phi_w exact), which side of the domain's edge that puts it on, and the
+    half-width of its 95% interval (deg; NaN with one seed)."""
     phi = pd.Series(mat["phi_values"], dtype=float).dropna()
     edge = 2 * mat["phi"] + mat["phi_w"]
     if len(phi) < 2:
-        return edge, float("nan"), "not known (one seed)"
+        return edge, float("nan"), "not known (one seed)", float("nan")
     t = (edge - 90) / (2 * _sem(phi))
     p = float(2 * stats.t.sf(abs(t), len(phi) - 1))
     side = ("outside the domain" if edge > 90 else "inside the domain") if p < 0.05 else "not known to lie on either side"
-    return edge, p, side
+    return edge, p, side, float(stats.t.ppf(0.975, len(phi) - 1) * 2 * _sem(phi))
+
+
+def _edge_interval(edge: float, half_width: float) -> str:
+    return f" ({edge - half_width:.1f} to {edge + half_width:.1f}, 95%)" if np.isfinite(half_width) else ""
 
 
 def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, trend: pd.DataFrame | None = None) -> None:
@@ -125,9 +130,9 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
     words, closes, settled, sides = [], [], False, []
     for c in compared:
         high = c["high"]
-        edge, p_edge, side = c["edge"]
+        edge, p_edge, side, half = c["edge"]
         sides.append(side)
-        text = (f"{high['setting']}: 2 phi + phi_w = {edge:.0f} deg ({side}"
+        text = (f"{high['setting']}: 2 phi + phi_w = {edge:.1f}{_edge_interval(edge, half)} deg ({side}"
                 + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
         if c["flux"] is not None:
             fa, fb, ft = c["flux"]
@@ -144,7 +149,7 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
             need = runs_for_difference(float(phi.std(ddof=1)), abs((90 - high["phi_w"]) / 2 - high["phi"]))
             closes.append(f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
                           f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs {need} one-cycle "
-                          "calibration seeds (or a rougher setting farther outside)")
+                          "calibration seeds (or a setting farther from the edge)")
     if "outside the domain" not in sides:
         closes.insert(0, "a setting known (at 95%) to lie outside the domain of the cyclic solution: none measured yet")
     if trend is not None and not trend.empty:
@@ -170,8 +175,8 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
     test = stats.ttest_ind(b, a, equal_var=False)
     doc.number("share_bulk.base", a, "")
     doc.number(f"share_bulk.{tag}", b, "", welch_t=float(test.statistic), p_value=float(test.pvalue))
-    edge, p_edge, side = _domain_edge(high)
-    domain = (f"2 phi + phi_w = {edge:.0f} deg, {abs(90 - edge):.0f} deg "
+    edge, p_edge, side, half = _domain_edge(high)
+    domain = (f"2 phi + phi_w = {edge:.1f}{_edge_interval(edge, half)} deg, {abs(90 - edge):.1f} deg "
               + ("outside" if edge > 90 else "inside") + " the edge of the domain of the cyclic solution: "
               + side.replace("the domain", "it") + (f", p = {p_edge:.2g}" if np.isfinite(p_edge) else ""))
     text = (f"Bulk share at phi = {_angle(high)} deg, phi_w = "
@@ -197,7 +202,7 @@ def _bulk_against_base(doc: "Doc", ctx: Context, compare: pd.DataFrame, high) ->
                                                        else "no drift resolved") + ".")
     doc.p(text)
     doc.finding("Localised or bulk flow: " + text)
-    return {"high": high, "edge": (edge, p_edge, side), "flux": flux}
+    return {"high": high, "edge": (edge, p_edge, side, half), "flux": flux}
 
 
 def slope_drift(per_cycle: dict, runs: pd.DataFrame) -> pd.Series:
