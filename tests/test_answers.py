@@ -86,7 +86,19 @@ def test_the_slope_question_is_settled_when_one_alternative_holds_for_every_star
     (a,) = doc.answers
     assert a.settled and "consistent with beta_cyclic (9.0 deg), with no other tested" in a.answer
     assert "phi (15.0 deg): 2 of 2 starts differ" in a.answer and "n = 3/3 per start" in a.test
+    anova = stats.f_oneway([8.9, 9.1, 9.0], [9.2, 8.8, 9.0])
+    assert (f"; the starts do not differ from one another (one-way ANOVA over 2 starts, 6 runs: "
+            f"F = {anova.statistic:.2f}, p = {anova.pvalue:.2g})") in a.answer
     assert "a second friction regime" in a.closes   # the question asks for two; one is measured
+
+
+def test_starts_whose_steady_slopes_differ_are_said_to_differ():
+    from analysis.reports.slope import _starts_agree
+
+    apart = _starts_agree(_starts({0.0: [5.0, 5.2, 4.8], 9.0: [5.1, 4.9, 5.0], 25.0: [9.0, 9.2, 8.8]}))
+    assert apart.startswith("; the starts differ from one another (one-way ANOVA over 3 starts, 9 runs")
+    assert float(apart.split("p = ")[1].rstrip(")")) < 1e-4
+    assert _starts_agree(_starts({0.0: [5.0, 5.2], 9.0: [5.1]})) == ""   # one start with a spread
 
 
 def test_the_slope_question_stays_open_without_the_shaken_pile_and_says_what_resolves_the_rest(tmp_path):

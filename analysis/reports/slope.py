@@ -260,7 +260,7 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
             how = close_against_theory(groups, delta, float(g["theory_sd"].iloc[0]), core)
         closes.append(f"{name}: {how}")
     mean = "; ".join(f"{'flat' if s == 0 else f'{s:g} deg'} start {_pm(g['beta_steady_deg'])} deg"
-                     for s, g in starts.groupby("initial_slope_deg"))
+                     for s, g in starts.groupby("initial_slope_deg")) + _starts_agree(starts)
     n_alt = table["alternative"].nunique()
     settled = (len(holds) == 1 and len(fails) == n_alt - 1) or len(fails) == n_alt
     answer = (f"steady slopes {mean}; " + (f"consistent with {holds[0]}, with no other tested" if settled and holds else
@@ -280,6 +280,19 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
                       "against the shaken pile by Welch's t (paired where they are the same piles); "
                       f"n = {'/'.join(str(len(g)) for _, g in starts.groupby('initial_slope_deg'))} per start",
                       settled, "; ".join(closes)))
+
+
+def _starts_agree(starts: pd.DataFrame) -> str:
+    """Whether the starts' steady slopes differ from one another: one-way ANOVA over the starts
+    (an attractor forgets its start); empty with fewer than 2 starts of 2 runs."""
+    groups = [g["beta_steady_deg"].dropna() for _, g in starts.groupby("initial_slope_deg")]
+    groups = [g for g in groups if len(g) >= 2]
+    if len(groups) < 2:
+        return ""
+    test = stats.f_oneway(*groups)
+    n = sum(map(len, groups))
+    return (f"; the starts {'differ' if test.pvalue < 0.05 else 'do not differ'} from one another "
+            f"(one-way ANOVA over {len(groups)} starts, {n} runs: F = {test.statistic:.2f}, p = {test.pvalue:.2g})")
 
 
 def _second_regime(ctx: Context) -> tuple[str, str]:
