@@ -484,6 +484,17 @@ def test_the_trend_toward_the_domains_edge_recovers_a_prescribed_line_and_needs_
     assert toward_the_edge(runs[runs["material"] != "c"], materials).empty   # two settings: no line
     capped = runs.assign(bulk_flux_share=runs["bulk_flux_share"].clip(upper=0.8))   # the 90 deg runs reach 0.86
     capped.loc[capped["bulk_flux_share"] >= 0.8, "bulk_flux_share"] = 1.0
+    # its figure: a panel per share, the fitted line drawn from the fit itself, the edge at 90 deg
+    from analysis.views.reproduction import edge_figure
+    free = runs[runs["lid_kg"] == 0].assign(setting=lambda r: r["material"],
+                                            edge_deg=lambda r: r["material"].map({"a": 40.0, "b": 60.0, "c": 90.0}))
+    fig = edge_figure(free, toward_the_edge(runs, materials), {"a": 2.0, "b": 3.0, "c": 1.5})
+    axes = fig.get_axes()
+    assert [a.get_ylabel() for a in axes] == ["bulk share of the circulation", "bulk share of the speed"]
+    line = next(ln for ln in axes[0].get_lines() if ln.get_color() == "k")
+    assert list(line.get_xdata()) == [40.0, 90.0]
+    assert line.get_ydata()[1] - line.get_ydata()[0] == pytest.approx(5 * flux["per_10_deg"])
+    assert any(list(ln.get_xdata()) == [90.0, 90.0] for ln in axes[0].get_lines())   # axvline
     capped_flux = toward_the_edge(capped, materials).set_index("observable").loc["bulk_flux_share"]
     assert capped_flux["at_ceiling"] == 4
     # the rank test sees the same rise through the ceiling's ties: every 90 deg run above every other

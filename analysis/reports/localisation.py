@@ -57,6 +57,13 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
         for r in trend.itertuples():
             doc.number(f"toward_the_edge.{r.observable}", value=r.per_10_deg, sd=r.se, unit="per 10 deg",
                        p_value=r.p, n=r.n)
+        free = compare[(compare["lid_kg"] == 0) & (compare["drive"] == "wall")]
+        intervals = {m["setting"]: _domain_edge(m)[3] for m in ctx.materials.values()}
+        doc.figure(rf.edge_figure(free.assign(edge_deg=_edge_of(free, ctx.materials)), trend, intervals),
+                   "toward_the_edge.png",
+                   "The bulk shares of the circulation and of the speed, one point a run, against its setting's "
+                   "2 phi + phi_w (the bar: its 95% interval from the calibration seeds), with the least-squares "
+                   "line; the domain of the cyclic solution ends at 90 deg", free)
     _localisation_answer(doc, compare, [c for c in compared if c is not None], trend)
 
 
@@ -72,7 +79,7 @@ def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
     tau-b with its p (a rank test, which a measure at its ceiling or a bent trend does not mislead),
     n and the settings it spans; only where the runs span 3 settings and 4 runs."""
     runs = runs[(runs["lid_kg"] == 0) & (runs["drive"] == "wall")]
-    edge = runs["material"].map(lambda m: 2 * materials[m]["phi"] + materials[m]["phi_w"] if m in materials else np.nan)
+    edge = _edge_of(runs, materials)
     rows = []
     for col, name, unit in EDGE_OBSERVABLES:
         if col not in runs:
@@ -86,11 +93,17 @@ def toward_the_edge(runs: pd.DataFrame, materials: dict) -> pd.DataFrame:
         # the circulation's share is 1 wherever a layer carries none of the paper's sense: a ceiling
         ceiling = int(np.sum(y >= 1.0)) if col == "bulk_flux_share" else 0
         rows.append({"observable": col, "name": name, "unit": unit, "per_10_deg": 10 * fit.slope, "at_ceiling": ceiling,
+                     "intercept": float(fit.intercept),
                      "se": 10 * fit.stderr, "p": float(fit.pvalue), "tau": float(rank.statistic),
                      "tau_p": float(rank.pvalue), "n": int(len(x)),
                      "settings": int(runs.loc[ok, "material"].nunique()),
                      "span_deg": (float(x.min()), float(x.max()))})
     return pd.DataFrame(rows)
+
+
+def _edge_of(runs: pd.DataFrame, materials: dict) -> pd.Series:
+    """2 phi + phi_w (deg) of each run's material; NaN for a material not calibrated."""
+    return runs["material"].map(lambda m: 2 * materials[m]["phi"] + materials[m]["phi_w"] if m in materials else np.nan)
 
 
 def _trend_words(trend: pd.DataFrame) -> str:

@@ -139,3 +139,28 @@ def regions_figure(table, regions=("wall", "surface", "bulk")) -> Figure:
     ax.set_ylabel("share of the summed mean-flow speed")
     ax.legend(fontsize=8, title="region")
     return fig
+
+
+def edge_figure(points, trend, intervals: dict) -> Figure:
+    """Each run's bulk shares against its setting's 2 phi + phi_w, one panel per observable of
+    `trend` (rows: observable, name, per_10_deg, intercept) that is a share, the fitted line, each
+    setting's mean with the 95% interval of its 2 phi + phi_w (`intervals`: setting -> half-width,
+    deg) and the domain's edge at 90 deg.
+
+    points: one row a run, with setting, edge_deg and the observables' columns."""
+    shares = trend[trend["observable"].isin(["bulk_flux_share", "share_bulk"])]
+    fig = Figure(figsize=(4.2 * max(len(shares), 1), 3.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, max(len(shares), 1), sharex=True))
+    for ax, row in zip(axes, shares.itertuples()):
+        for k, (setting, g) in enumerate(points.groupby("setting", sort=False)):
+            colour = f"C{k}"
+            ax.plot(g["edge_deg"], g[row.observable], "o", color=colour, alpha=0.5, ms=4)
+            ax.errorbar(g["edge_deg"].mean(), g[row.observable].mean(), xerr=intervals.get(setting, np.nan),
+                        fmt="s", color=colour, capsize=3, ms=6, label=setting)
+        x = np.linspace(points["edge_deg"].min(), points["edge_deg"].max(), 2)
+        ax.plot(x, row.intercept + row.per_10_deg / 10 * x, "k-", lw=1)
+        ax.axvline(90.0, color="0.4", ls="--", lw=1)
+        ax.set_xlabel("2 phi + phi_w (deg)")
+        ax.set_ylabel(row.name)
+    axes[0].legend(fontsize=6, loc="best")
+    return fig
