@@ -167,7 +167,19 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
             "25.0 +/- 1.2 (p = ") in words
     assert f" and its joint-fit phi 33.0 +/- 4.0 (n = 6; p = {p_joint:.2g}), drifting" in words and p_joint == 1.0
     assert "edge:" not in close and close.count("its box") == 1
+    # the figure's groups: the base's starts, then each setting, each with the alternatives it has
+    from analysis.reports.slope import _alternatives
+    from analysis.views.reproduction import slope_alternatives_figure
+    materials["base"].update(setting="base", phi=14.0, phi_err=0.5, beta_cyclic_sd=0.3, runs=starts)
+    groups = _alternatives(ctx, starts)
+    assert [g[0] for g in groups] == ["flat start", "20 deg start", "strong", "edge"]
+    assert set(groups[0][2]) == {"beta_cyclic", "phi (force ratio)"}   # no joint fit, no shaken pile
+    assert set(groups[3][2]) == {"phi (force ratio)", "phi (joint fit)"}   # no cyclic solution
+    assert groups[3][2]["phi (joint fit)"] == (33.0, 4.0) and list(groups[3][1]) == [30.0, 33.0, 36.0]
+    ax = slope_alternatives_figure(groups).get_axes()[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["flat start", "20 deg start", "strong", "edge"]
     joint["at_bound"] = True
+    assert set(_alternatives(ctx, starts)[3][2]) == {"phi (force ratio)"}   # a fit at its bound is not drawn
     assert "its joint-fit phi 33.0 (n = 6, at the fit's bound: untested)" in _second_regime(ctx)[0]
     del materials["edge"]
     doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)

@@ -31,7 +31,9 @@ from analysis.reports.slope import slope_section
 from analysis.views import reproduction as rf
 from analysis.views.figures import push_pull_figure, tracks_figure
 
-FIGURES = ("starts.png", "hardening.png", "speed_maps.png", "tracks.png", "push_pull.png",
+# the figures of a report whose study has starts, a sweep, other settings and a lid (toward_the_edge.png
+# too where 3 settings are calibrated)
+FIGURES = ("starts.png", "slope_alternatives.png", "hardening.png", "speed_maps.png", "tracks.png", "push_pull.png",
            "scaling.png", "regions.png", "lid_slopes.png")
 
 

@@ -17,7 +17,7 @@ from analysis.errors import InvalidParameter
 from analysis.physics.coulomb import predict
 from analysis.physics.statistics import compare_to_theory
 from analysis.reports.answers import Answer, close_against_theory, close_difference
-from analysis.reports.context import Context, _core_s, _slopes, _starts
+from analysis.reports.context import Context, _core_s, _sem, _slopes, _starts
 from analysis.reports.document import Doc, _pm
 from analysis.reports.localisation import slope_drift
 from analysis.views import reproduction as rf
@@ -82,6 +82,11 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
           f"is phi itself (the paper's condition beta < phi), here {phi:.1f} deg (standard error "
           f"{phi_se:.1f}): " + "; ".join(repose) + ".")
     vibrated = _vibrated_repose(doc, ctx, starts, tests)
+    doc.figure(rf.slope_alternatives_figure(_alternatives(ctx, starts)), "slope_alternatives.png",
+               "Steady slope of each run (dots; squares: mean +/- Student-t 95%) per start and per setting, with "
+               "the alternatives of question 1 (+/- their standard uncertainty): beta_cyclic, phi from the force "
+               "ratio, phi from the joint fit, and the vibrated repose angle at the wall's x(t)",
+               pd.concat([starts] + [m["runs"] for m in ctx.materials.values() if not m["is_base"]]))
     _slope_answer(doc, ctx, starts, tests)
     doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts)
                 + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + "." + vibrated)
@@ -280,6 +285,35 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
                       "against the shaken pile by Welch's t (paired where they are the same piles); "
                       f"n = {'/'.join(str(len(g)) for _, g in starts.groupby('initial_slope_deg'))} per start",
                       settled, "; ".join(closes)))
+
+
+def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Series, dict]]:
+    """(label, steady slopes, {alternative: (deg, standard uncertainty)}) for each start of the base
+    and each other setting's flat, free, wall-driven runs, for the figure of question 1."""
+    def of(mat) -> dict:
+        t, joint, out = mat["theory"], mat.get("joint"), {}
+        if t is not None and not t["cyclic_reason"]:
+            out["beta_cyclic"] = (t["beta_cyclic_deg"], mat["beta_cyclic_sd"])
+        out["phi (force ratio)"] = (mat["phi"], mat["phi_err"])
+        if joint is not None and joint["phi_sd_deg"] is not None and not joint["at_bound"]:
+            out["phi (joint fit)"] = (joint["phi_deg"], joint["phi_sd_deg"])
+        return out
+
+    base = of(ctx.base)
+    if ctx.repose is not None:
+        shaken = _at_the_walls_motion(ctx.repose, starts)["beta_steady_deg"].dropna()
+        if len(shaken) > 1:
+            base["vibrated repose angle"] = (float(shaken.mean()), _sem(shaken))
+    groups = [(f"{'flat' if s == 0 else f'{s:g} deg'} start", g["beta_steady_deg"].dropna(), base)
+              for s, g in starts.groupby("initial_slope_deg")]
+    for mat in ctx.materials.values():
+        if mat["is_base"] or mat["theory"] is None:
+            continue
+        g = mat["runs"]
+        g = g[g["drive"] == "wall"]["beta_steady_deg"].dropna()
+        if len(g):
+            groups.append((mat["setting"].replace(", ", "\n"), g, of(mat)))
+    return groups
 
 
 def _starts_agree(starts: pd.DataFrame) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from matplotlib.figure import Figure
+from scipy import stats
 
 from .figures import _arrows, draw_packing
 
@@ -163,4 +164,33 @@ def edge_figure(points, trend, intervals: dict) -> Figure:
         ax.set_xlabel("2 phi + phi_w (deg)")
         ax.set_ylabel(row.name)
     axes[0].legend(fontsize=6, loc="best")
+    return fig
+
+
+ALTERNATIVE_STYLES = {"beta_cyclic": ("C3", "_"), "phi (force ratio)": ("C0", "_"), "phi (joint fit)": ("C2", "_"),
+                      "vibrated repose angle": ("C4", "_")}
+
+
+def slope_alternatives_figure(groups) -> Figure:
+    """Steady slopes per group (runs as dots, mean +/- Student-t 95% as a square) beside the
+    alternatives they are tested against (value +/- standard uncertainty, one colour each).
+
+    groups: list of (label, slopes in deg, {alternative: (deg, sd)})."""
+    fig = Figure(figsize=(max(6.0, 1.4 * len(groups)), 4.0), layout="constrained")
+    ax = fig.subplots()
+    shown = set()
+    for k, (label, values, alternatives) in enumerate(groups):
+        v = np.asarray(values, dtype=float)
+        ax.plot(np.full(v.size, k - 0.12), v, "o", color="0.5", alpha=0.5, ms=4)
+        half = stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size) if v.size > 1 else np.nan
+        ax.errorbar(k - 0.12, v.mean(), yerr=half, fmt="s", color="k", capsize=3, ms=6,
+                    label="steady slope" if k == 0 else None)
+        for j, (name, (value, sd)) in enumerate(alternatives.items()):
+            colour, _ = ALTERNATIVE_STYLES.get(name, ("C7", "_"))
+            ax.errorbar(k + 0.05 + 0.07 * j, value, yerr=sd if np.isfinite(sd) else None, fmt="D", ms=4,
+                        color=colour, capsize=2, label=None if name in shown else name)
+            shown.add(name)
+    ax.set_xticks(range(len(groups)), [g[0] for g in groups], fontsize=7)
+    ax.set_ylabel("slope (deg)")
+    ax.legend(fontsize=7, loc="upper left")
     return fig
