@@ -72,18 +72,25 @@ def _tests(starts, targets):
             for s, g in starts.groupby("initial_slope_deg")]
 
 
-def test_the_slope_question_is_settled_when_one_alternative_holds_for_every_start_and_the_others_fail(tmp_path):
-    starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
+def _answer_with_a_shaken_pile(tmp_path, starts, beta_cyclic_sd):
+    """Question 1's answer for `starts` against beta_cyclic 9 deg (+/- beta_cyclic_sd), phi 15 deg
+    and a shaken pile at 20 deg that every start differs from."""
     shaken = pd.DataFrame({"seed": [1, 2, 3], "beta_initial_deg": [20.0] * 3, "beta_steady_deg": [19.5, 20.5, 20.0],
                            "speed": [1e-7] * 3})
     ctx = Context(starts, starts, starts, starts, {}, {}, {}, shaken, "results/shaken")
     doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
-    tests = _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, 0.2), ("phi (15.0 deg)", 15.0, 0.3)])
+    tests = _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, beta_cyclic_sd), ("phi (15.0 deg)", 15.0, 0.3)])
     tests += [{"alternative": "the vibrated repose angle (20.0 deg)", "start": s, "values": g["beta_steady_deg"],
                "difference": g["beta_steady_deg"].mean() - 20.0, "p": 1e-4, "shaken": shaken["beta_steady_deg"]}
               for s, g in starts.groupby("initial_slope_deg")]
     _slope_answer(doc, ctx, starts, tests)
     (a,) = doc.answers
+    return a
+
+
+def test_the_slope_question_is_settled_when_one_alternative_holds_for_every_start_and_the_others_fail(tmp_path):
+    starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
+    a = _answer_with_a_shaken_pile(tmp_path, starts, beta_cyclic_sd=0.2)
     assert a.settled and "consistent with beta_cyclic (9.0 deg), with no other tested" in a.answer
     assert "phi (15.0 deg): 2 of 2 starts differ" in a.answer and "n = 3/3 per start" in a.test
     anova = stats.f_oneway([8.9, 9.1, 9.0], [9.2, 8.8, 9.0])
@@ -95,10 +102,18 @@ def test_the_slope_question_is_settled_when_one_alternative_holds_for_every_star
 def test_starts_whose_steady_slopes_differ_are_said_to_differ():
     from analysis.reports.slope import _starts_agree
 
-    apart = _starts_agree(_starts({0.0: [5.0, 5.2, 4.8], 9.0: [5.1, 4.9, 5.0], 25.0: [9.0, 9.2, 8.8]}))
+    apart, p = _starts_agree(_starts({0.0: [5.0, 5.2, 4.8], 9.0: [5.1, 4.9, 5.0], 25.0: [9.0, 9.2, 8.8]}))
     assert apart.startswith("; the starts differ from one another (one-way ANOVA over 3 starts, 9 runs")
-    assert float(apart.split("p = ")[1].rstrip(")")) < 1e-4
-    assert _starts_agree(_starts({0.0: [5.0, 5.2], 9.0: [5.1]})) == ""   # one start with a spread
+    assert p < 1e-4 and apart.endswith(f"p = {p:.2g})")
+    assert _starts_agree(_starts({0.0: [5.0, 5.2], 9.0: [5.1]}))[0] == ""   # one start with a spread
+
+
+def test_an_alternative_that_holds_start_by_start_does_not_settle_the_question_when_the_starts_differ(tmp_path):
+    starts = _starts({0.0: [8.0, 8.2, 7.8], 20.0: [9.9, 10.1, 10.0]})   # both within a wide theory SD of 9
+    a = _answer_with_a_shaken_pile(tmp_path, starts, beta_cyclic_sd=1.5)
+    assert "beta_cyclic (9.0 deg): 0 of 2 starts differ" in a.answer
+    assert not a.settled and "each start consistent with beta_cyclic (9.0 deg)" in a.answer
+    assert "whether the starts reach one slope: they differ (p = " in a.closes
 
 
 def test_the_slope_question_stays_open_without_the_shaken_pile_and_says_what_resolves_the_rest(tmp_path):

@@ -239,9 +239,9 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list
 
 def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -> None:
     """Question 1's row of the answers: for each alternative, the starts whose steady slope differs
-    from it (p < 0.05); settled when one alternative holds for every start and every other one
-    fails for every start, or every alternative fails. Open alternatives get the runs per start
-    that would resolve the smallest difference still open."""
+    from it (p < 0.05); settled when one alternative holds for every start, every other one fails
+    for every start and the starts do not differ from one another, or every alternative fails.
+    Open alternatives get the runs per start that would resolve the smallest difference still open."""
     table = pd.DataFrame(tests)
     if table.empty:
         return
@@ -264,11 +264,19 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
         else:
             how = close_against_theory(groups, delta, float(g["theory_sd"].iloc[0]), core)
         closes.append(f"{name}: {how}")
+    agree, p_agree = _starts_agree(starts)
     mean = "; ".join(f"{'flat' if s == 0 else f'{s:g} deg'} start {_pm(g['beta_steady_deg'])} deg"
-                     for s, g in starts.groupby("initial_slope_deg")) + _starts_agree(starts)
+                     for s, g in starts.groupby("initial_slope_deg")) + agree
     n_alt = table["alternative"].nunique()
     settled = (len(holds) == 1 and len(fails) == n_alt - 1) or len(fails) == n_alt
+    apart = settled and bool(holds) and p_agree < 0.05   # each start agrees with it, yet not with one another
+    if apart:
+        settled = False
+        closes.append(f"whether the starts reach one slope: they differ (p = {p_agree:.2g}), so {holds[0]} holds start "
+                      "by start only; more runs per start")
     answer = (f"steady slopes {mean}; " + (f"consistent with {holds[0]}, with no other tested" if settled and holds else
+                                           f"each start consistent with {holds[0]}, with no other tested, but the "
+                                           "starts differ from one another" if apart else
                                            "none of them" if settled else
                                            "no alternative is singled out") + f" ({'; '.join(verdicts)})")
     if not any("shaken" in t for t in tests):
@@ -316,17 +324,18 @@ def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Seri
     return groups
 
 
-def _starts_agree(starts: pd.DataFrame) -> str:
+def _starts_agree(starts: pd.DataFrame) -> tuple[str, float]:
     """Whether the starts' steady slopes differ from one another: one-way ANOVA over the starts
-    (an attractor forgets its start); empty with fewer than 2 starts of 2 runs."""
+    (an attractor forgets its start), as words and p; ("", NaN) with fewer than 2 starts of 2 runs."""
     groups = [g["beta_steady_deg"].dropna() for _, g in starts.groupby("initial_slope_deg")]
     groups = [g for g in groups if len(g) >= 2]
     if len(groups) < 2:
-        return ""
+        return "", float("nan")
     test = stats.f_oneway(*groups)
     n = sum(map(len, groups))
     return (f"; the starts {'differ' if test.pvalue < 0.05 else 'do not differ'} from one another "
-            f"(one-way ANOVA over {len(groups)} starts, {n} runs: F = {test.statistic:.2f}, p = {test.pvalue:.2g})")
+            f"(one-way ANOVA over {len(groups)} starts, {n} runs: F = {test.statistic:.2f}, p = {test.pvalue:.2g})",
+            float(test.pvalue))
 
 
 def _second_regime(ctx: Context) -> tuple[str, str]:
