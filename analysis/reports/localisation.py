@@ -58,7 +58,8 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
             doc.number(f"toward_the_edge.{r.observable}", value=r.per_10_deg, sd=r.se, unit="per 10 deg",
                        p_value=r.p, n=r.n)
         free = compare[(compare["lid_kg"] == 0) & (compare["drive"] == "wall")]
-        intervals = {m["setting"]: _domain_edge(m)[3] for m in ctx.materials.values()}
+        intervals = {c["high"]["setting"]: c["edge"][3] for c in compared if c is not None}
+        intervals[ctx.base["setting"]] = _domain_edge(ctx.base)[3]
         doc.figure(rf.edge_figure(free.assign(edge_deg=_edge_of(free, ctx.materials)), trend, intervals),
                    "toward_the_edge.png",
                    "The bulk shares of the circulation and of the speed, one point a run, against its setting's "

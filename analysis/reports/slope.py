@@ -295,6 +295,12 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
                       settled, "; ".join(closes)))
 
 
+def _wall_driven(mat) -> pd.DataFrame:
+    """A material's flat, free runs (`calibrate`) driven by the wall, not by the box."""
+    g = mat["runs"]
+    return g[g["drive"] == "wall"]
+
+
 def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Series, dict]]:
     """(label, steady slopes, {alternative: (deg, standard uncertainty)}) for each start of the base
     and each other setting's flat, free, wall-driven runs, for the figure of question 1."""
@@ -317,8 +323,7 @@ def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Seri
     for mat in ctx.materials.values():
         if mat["is_base"] or mat["theory"] is None:
             continue
-        g = mat["runs"]
-        g = g[g["drive"] == "wall"]["beta_steady_deg"].dropna()
+        g = _wall_driven(mat)["beta_steady_deg"].dropna()
         if len(g):
             groups.append((mat["setting"].replace(", ", "\n"), g, of(mat)))
     return groups
@@ -349,8 +354,7 @@ def _second_regime(ctx: Context) -> tuple[str, str]:
         t = mat["theory"]
         if mat["is_base"] or t is None:
             continue
-        g = mat["runs"]   # flat and free (`calibrate`)
-        g = g[g["drive"] == "wall"]
+        g = _wall_driven(mat)
         v = g["beta_steady_deg"].dropna()
         if v.empty:
             continue
