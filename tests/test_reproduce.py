@@ -211,15 +211,17 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 
     study = load_study(study_file("campaign"))
     scenes = [r.scene for r in study.runs]
-    assert len(scenes) == 59 and all(s.bulldozer.until_steady for s in scenes)
+    assert len(scenes) == 80 and all(s.bulldozer.until_steady for s in scenes)
     assert all(s.bulldozer.steady_window_cycles >= 20 for s in scenes)  # 6 stopped rising slopes
-    assert [wedge_warning(s) for s in scenes] == [None] * 59
-    # more seeds where 4 left an answer open: 9 for each start at 20 mm, 6 at 5 and 10 mm
+    assert [wedge_warning(s) for s in scenes] == [None] * 80
+    # more seeds where 4 left an answer open: 9 for each start at 20 mm, and for question 2's local
+    # exponents 7 at 5 and 10 mm, 16 at 15 and 20 mm (the flat start)
     per_setting = pd.Series([(s.bulldozer.amplitude_m, s.geometry.initial_slope_deg) for s in scenes
                              if s.material.rolling_friction == scenes[0].material.rolling_friction and s.lid is None
                              and not s.bulldozer.rough_face]).value_counts()
-    assert per_setting[(0.02, 0.0)] == per_setting[(0.02, 9.2)] == per_setting[(0.02, 25.0)] == 9
-    assert per_setting[(0.005, 0.0)] == per_setting[(0.01, 0.0)] == 6 and per_setting[(0.015, 0.0)] == 4
+    assert per_setting[(0.02, 9.2)] == per_setting[(0.02, 25.0)] == 9
+    assert per_setting[(0.005, 0.0)] == per_setting[(0.01, 0.0)] == 7
+    assert per_setting[(0.015, 0.0)] == per_setting[(0.02, 0.0)] == 16
     # the rough face near the edge of the domain of the cyclic solution: rolling 0.6 (stated from the
     # demo pile's calibration, 2 phi + phi_w = 94; this pile's own says 85) and 0.9 (stated 90.6)
     rough = [s for s in scenes if s.bulldozer.rough_face]
