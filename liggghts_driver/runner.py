@@ -336,9 +336,16 @@ def _refuse_live_liggghts(directory: Path) -> None:
 
 
 def _mark_unfinished(directory: Path, exc: BaseException) -> None:
-    """A manifest this driver left `running` becomes `interrupted` or `failed`, with the reason."""
+    """A manifest this driver left `running` becomes `interrupted` or `failed`, with the reason.
+    A run refused before it started (it cannot resume, a different finished scene holds the folder)
+    leaves the earlier attempt's manifest as it was, with `refused` (its reason and when) added."""
     manifest = read_manifest(directory)
-    if not manifest or manifest.get("status") != "running" or manifest.get("driver_pid") != os.getpid():
+    if not manifest:
+        return
+    if manifest.get("status") != "running" or manifest.get("driver_pid") != os.getpid():
+        if isinstance(exc, EmbankmentError):
+            manifest["refused"] = {"reason": str(exc), "at": _now()}
+            write_manifest_last_resort(directory, manifest)
         return
     stopped = isinstance(exc, (KeyboardInterrupt, RunInterrupted))
     manifest.update(status="interrupted" if stopped else "failed", ended=_now(),

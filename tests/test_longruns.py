@@ -234,6 +234,19 @@ def test_an_unfinished_run_that_cannot_go_on_is_refused_not_started_again(tiny_d
     assert ck.plan_run(scene, d, tmp_path / "empty", old).mode == "fresh"  # killed before its first checkpoint
 
 
+def test_a_refused_run_keeps_the_earlier_manifest_and_records_why_it_did_not_start(tiny_dict, tmp_path):
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.cycles": 4}))
+    earlier = {"status": "interrupted", "reason": "stopped", "scene": scene.to_dict(), "wall_s": 12.0}
+    write_manifest(tmp_path, earlier)
+    checkpoint = tmp_path / f"checkpoint.{5 * derive(scene).cycle_steps // 4}.restart"  # beyond the 4 cycles asked
+    checkpoint.write_bytes(b"x")
+    with pytest.raises(InvalidInput, match="cannot shorten it") as refusal:
+        run_scene(scene, tmp_path, progress=False)
+    m = read_manifest(tmp_path)
+    assert {k: m[k] for k in earlier} == earlier and checkpoint.read_bytes() == b"x"
+    assert m["refused"]["reason"] == str(refusal.value) and m["refused"]["at"]
+
+
 @pytest.mark.liggghts
 def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp_path):
     import shutil
@@ -275,10 +288,16 @@ def test_a_study_run_refuses_an_unfinished_run_that_cannot_go_on_and_from_scratc
     assert refused.returncode == 1 and read_manifest(folder)["status"] == "failed"
     assert f"{r.id} failed: " in refused.stdout and "--from-scratch discards it" in refused.stdout
     assert checkpoint.read_bytes() == b"x"   # nothing discarded
+    # the earlier attempt's status stays, and the summary says why this one did not start
+    assert "--from-scratch discards it" in read_manifest(folder)["refused"]["reason"]
+    status = subprocess.run([sys.executable, "-m", "liggghts_driver.cli", "study", "status", str(study.path), "--runs",
+                             str(tmp_path / "runs")], capture_output=True, text=True, cwd=tmp_path)
+    assert f"{r.id} not started again: " in status.stdout and "--from-scratch discards it" in status.stdout
     again = subprocess.run(cli + ["--from-scratch"], capture_output=True, text=True, cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     m = read_manifest(folder)
     assert m["status"] == "done" and m["resumed_from_cycle"] is None and m["scene"]["bulldozer"]["cycles"] == 2
+    assert "refused" not in m   # a new attempt's manifest
 
 
 # ---------------------------------------------------------------- the stiffness from the overlap budget

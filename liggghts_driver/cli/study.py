@@ -125,3 +125,5 @@ def print_table(table, metrics: str = "") -> None:
     for _, row in table[table["reason"].notna() | table["post_error"].notna()].iterrows():
         why = row["reason"] if isinstance(row["reason"], str) else f"post-processing: {row['post_error']}"
         print(f"{row['run_id']} {row['status']}: {why}")
+    for _, row in table[table["refused"].notna()].iterrows():
+        print(f"{row['run_id']} not started again: {row['refused']}")

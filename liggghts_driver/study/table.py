@@ -14,13 +14,14 @@ from .spec import DEFAULT_ROOT, Study, flatten
 
 # manifest entries copied into the summary, after the run id and the override columns
 MANIFEST_COLUMNS = ("status", "reason", "post_error", "wall_s", "particle_steps_per_s", "grains", "started", "ended")
+# and `refused`: why the last attempt did not start, when it was refused after the run recorded here
 NUMERIC_COLUMNS = ("wall_s", "particle_steps_per_s", "grains", "cycles_done", "eta_s")
 
 
 def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
     """One row per run, from the run folders' manifests: `run_id`, each override as a column
     (dotted key), status, reason, post-processing error, wall time, particle-steps/s, grains,
-    start and end, `cycles_done` and `eta_s` (s; of running runs, from their screen output:
+    start and end, `refused` (why a later attempt did not start, e.g. it could not resume), `cycles_done` and `eta_s` (s; of running runs, from their screen output:
     `running.run_progress`), `packing_reused`, `packing_key`, the overrides as JSON, and the run's
     `metrics` as `metrics.<name>` columns. A run with no folder here is `done` from its result
     file when that holds its finished scene (`results.is_recorded`: run on another machine), and
@@ -36,7 +37,7 @@ def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
                 and not is_locked(study_dir / run.id):  # its driver died without a word
             m = {**m, "status": "interrupted", "reason": "its driver is gone (the run folder is not locked)"}
         row = {"run_id": run.id, **{k: _cell(run.overrides.get(k)) for k in keys}}
-        row.update({k: m.get(k) for k in MANIFEST_COLUMNS})
+        row.update({k: m.get(k) for k in MANIFEST_COLUMNS}, refused=(m.get("refused") or {}).get("reason"))
         cycles = ((m.get("scene") or {}).get("bulldozer") or {}).get("cycles")
         row.update(run_progress(study_dir / run.id, m) if m.get("status") == "running" else
                    {"cycles_done": cycles if m.get("status") == "done" else None, "eta_s": None})
