@@ -106,6 +106,7 @@ class Derived:
     face_bottom_z_m: float | None  # its centre: as low as any loose grain's centre at the wall
     face_column_z_m: float | None  # centre of the lowest grain of diameter D above it
     initial_surface_wall_m: float  # height of the initial free surface at the wall (`initial_surface`)
+    initial_surface_top_m: float | None  # its height beyond the sloped stretch, None when it slopes all the way
     wall_mesh_x_m: float  # the mesh plane at rest: 0, or behind the rough face's grains
     wall_bottom_m: float  # the wall's lower edge (its mesh and rough face): 0, or above a rough floor
     youngs_modulus_pa: float  # as given, or the softest within the overlap budget
@@ -232,8 +233,8 @@ def derive(scene) -> Derived:
     settle_steps = math.ceil(num.settle_s / dt)
 
     s = d_max * LATTICE_SLACK
-    surface_wall, t = initial_surface(g)
-    top_surface = surface_wall + max(0.0, g.length_m * t)
+    surface_wall, t, sloped = initial_surface(g)
+    top_surface = surface_wall + max(0.0, sloped * t)
     fill_h = FILL_FACTOR * top_surface + 2 * s
     nx = int((g.length_m - s) // s)
     mean_area = mean_disk_area(gr)
@@ -250,10 +251,7 @@ def derive(scene) -> Derived:
         fill_top += D  # the fill starts on top of the fixed floor row
     small_count = round(gr.small_fraction * fill_count)
     turned_count = round(gr.turned_fraction * fill_count)
-    # pile area under the initial surface, cut at the floor
-    x_end = g.length_m if t >= 0 else min(g.length_m, surface_wall / -t)
-    area = surface_wall * x_end + 0.5 * t * x_end**2
-    n_est = int(RANDOM_AREA_FRACTION * area / mean_area)
+    n_est = int(RANDOM_AREA_FRACTION * initial_area(g) / mean_area)
 
     if scene.model.kind == "plates":
         plate_y = scene.model.plate_gap * max(d_max, L if gr.length_m is not None else d_max) / 2
@@ -324,19 +322,33 @@ def derive(scene) -> Derived:
         face_bottom_z_m=face["bottom_z_m"] if face else None,
         face_column_z_m=face["column_z_m"] if face else None,
         initial_surface_wall_m=surface_wall,
+        initial_surface_top_m=surface_wall + sloped * t if sloped < g.length_m else None,
         wall_mesh_x_m=-ROUGH_MESH_GAP * D if b.rough_face else 0.0, wall_bottom_m=wall_bottom,
         youngs_modulus_pa=E, youngs_modulus_source="scene" if mat.youngs_modulus_pa is not None else "overlap budget",
         predicted_max_overlap_m=predicted_overlap(scene, E), predicted_max_overlap_rel=predicted_overlap(scene, E) / D,
     )
 
 
-def initial_surface(geometry) -> tuple[float, float]:
-    """The initial free surface z = h_wall + x tan(beta): (h_wall in m, tan beta). It passes
-    through height_m at the wall, or at x = length_m / 2 with `initial_slope_pivot = "middle"`
-    (then it holds the grains of the flat pile of height_m)."""
+def initial_surface(geometry) -> tuple[float, float, float]:
+    """The initial free surface z = h_wall + min(x, l) tan(beta), sloped over the stretch l from
+    the wall (`initial_slope_length_m`, default the whole pile) and flat beyond: (h_wall in m,
+    tan beta, l in m). It passes through height_m at the wall, or with `initial_slope_pivot =
+    "middle"` holds the grains of the flat pile of height_m over the length L, which puts it at
+    h_wall = h0 - tan(beta) l (L - l / 2) / L (a plane, l = L, through h0 at x = L / 2)."""
     t = math.tan(math.radians(geometry.initial_slope_deg))
-    pivot = geometry.length_m / 2 if geometry.initial_slope_pivot == "middle" else 0.0
-    return geometry.height_m - pivot * t, t
+    length = geometry.length_m
+    sloped = min(geometry.initial_slope_length_m or length, length)
+    drop = t * sloped * (length - sloped / 2) / length if geometry.initial_slope_pivot == "middle" else 0.0
+    return geometry.height_m - drop, t, sloped
+
+
+def initial_area(geometry) -> float:
+    """Area (m^2) under the initial surface of `initial_surface`, cut at the floor."""
+    h_wall, t, sloped = initial_surface(geometry)
+    if t < 0 and h_wall < -t * sloped:  # it reaches the floor within the sloped stretch
+        x_end = h_wall / -t
+        return h_wall * x_end + 0.5 * t * x_end**2
+    return h_wall * sloped + 0.5 * t * sloped**2 + (h_wall + t * sloped) * (geometry.length_m - sloped)
 
 
 def face_layout(D: float, d_min: float, wall_bottom: float, n_floor: int, floor_x, top: float) -> dict:
@@ -397,8 +409,8 @@ def largest_contact_force(scene) -> float:
     """
     g, gr, mat = scene.geometry, scene.grains, scene.material
     L = gr.length_m if gr.length_m is not None else gr.diameter_m
-    surface_wall, t = initial_surface(g)
-    depth = surface_wall + max(0.0, g.length_m * t)
+    surface_wall, t, sloped = initial_surface(g)
+    depth = surface_wall + max(0.0, sloped * t)
     sigma_v = RANDOM_AREA_FRACTION * gr.density_kg_m3 * GRAVITY_M_S2 * depth
     if scene.lid is not None:
         sigma_v += scene.lid.mass_kg * GRAVITY_M_S2 / (g.length_m * L)

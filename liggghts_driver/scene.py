@@ -65,8 +65,15 @@ class Geometry:
                                         "(e.g. the theory's beta_cyclic, to skip transient cycles)")
     initial_slope_pivot: str = spec(_rule(lambda v: v in SLOPE_PIVOTS, f"must be one of {', '.join(SLOPE_PIVOTS)}"),
                                     "wall", doc="where the sloped initial surface passes through height_m: at the "
-                                                "wall, or at the middle of the pile (x = length_m / 2: the grains of "
-                                                "the flat pile of that height, for starts compared at equal mass)")
+                                                "wall, or so that it holds the grains of the flat pile of that height "
+                                                "(middle: for starts compared at equal mass; a plane over the whole "
+                                                "pile then passes through height_m at x = length_m / 2)")
+    initial_slope_length_m: float | None = spec(length, None,
+                                                doc="the stretch from the wall over which the initial surface is "
+                                                    "sloped, flat beyond it (default: the whole pile, a plane); with "
+                                                    "the middle pivot it still holds the flat pile's grains, so that a "
+                                                    "start steeper than a plane allows (its surface would reach the "
+                                                    "floor at the wall) fits the box")
     rough_floor: bool = spec(None, False,
                              doc="a row of grains of diameter D fixed on the floor (not integrated), at most D apart, from "
                                  "under the wall at rest to the far wall; the wall passes over it; inplane and plates only")
@@ -441,11 +448,19 @@ def _check_consistency(scene: Scene, source: str | None) -> None:
                          "(beyond it the wall shakes the pile instead of bulldozing it)"))
     if scene.numerics.np > 1 and scene.numerics.np > d.n_grains_estimate // 50:
         problems.append(("[numerics] np", scene.numerics.np, "must leave at least 50 grains per process"))
+    if g.initial_slope_length_m is not None:
+        if g.initial_slope_length_m > g.length_m:
+            problems.append(("[geometry] initial_slope_length_m", g.initial_slope_length_m,
+                             f"must be at most length_m = {g.length_m:g} m (the stretch sloped from the wall)"))
+        if g.initial_slope_deg == 0:
+            problems.append(("[geometry] initial_slope_length_m", g.initial_slope_length_m,
+                             "needs a sloped start: initial_slope_deg is 0"))
     if g.initial_slope_pivot == "middle" and d.initial_surface_wall_m < 4 * d_max:
         problems.append(("[geometry] initial_slope_pivot", g.initial_slope_pivot,
                          f"puts the initial surface at {d.initial_surface_wall_m:.3g} m at the wall with "
                          f"initial_slope_deg = {g.initial_slope_deg:g}: it must stay at least 4 grain diameters "
-                         f"({4 * d_max:g} m) above the floor (a smaller slope, a shorter pile or the pivot at the wall)"))
+                         f"({4 * d_max:g} m) above the floor (a smaller slope, a shorter sloped stretch "
+                         "initial_slope_length_m, or the pivot at the wall)"))
     if scene.lid is not None and g.initial_slope_deg != 0:
         problems.append(("[geometry] initial_slope_deg", g.initial_slope_deg,
                          "must be 0 with a lid: the lid is laid flat on the pile"))
