@@ -10,6 +10,7 @@ import pytest
 from scipy import stats
 
 from analysis.physics.design import runs_for_difference, runs_for_exponent
+from analysis.physics.statistics import compare_to_theory
 from analysis.reports.answers import Answer, close_against_theory, close_difference, close_exponent, cost
 from analysis.reports.context import Context, Measured
 from analysis.reports.document import SUMMARY_MARK, Doc
@@ -151,12 +152,13 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
 
     starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
     strong = pd.DataFrame({"run_id": ["s1", "s2", "s3"], "beta_steady_deg": [18.0, 19.0, 17.0], "drive": "wall",
-                           "lid_kg": 0.0, "h0_nominal_m": 0.1, "length_m": 0.44, "steady_from_cycle": 10})
+                           "lid_kg": 0.0, "h0_nominal_m": 0.1, "length_m": 0.44, "steady_from_cycle": 10,
+                           "initial_slope_deg": 0.0})
     per_cycle = {r: {"beta_deg": pd.Series(17.0 + 0.1 * np.arange(20), index=np.arange(20))} for r in strong["run_id"]}
     theory = predict(26.0, 10.0)
     materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0)},
                  "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
-                            "beta_cyclic_sd": 0.5, "runs": strong}}
+                            "beta_cyclic_sd": 0.5, "runs": strong, "starts": strong}}
     ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
     words, close = _second_regime(ctx)
     p = stats.ttest_1samp([18.0, 19.0, 17.0], theory["beta_cyclic_deg"]).pvalue  # with a theory SD of 0.5: larger
@@ -168,13 +170,14 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     p_phi = 2 * stats.t.sf(8.0 / np.hypot(np.std([18.0, 19.0, 17.0], ddof=1) / np.sqrt(3), 1.0), 2)
     assert f" and its phi 26.0 +/- 1.0 (p = {p_phi:.2g}), drifting" in words and p_phi < 0.05
     # h0 - (L/2) tan(beta) = 0 at atan(2 h0 / L) = 24.4 deg
-    assert "holds no equal-mass start steeper than 24.4 deg" in close
+    assert "no plane start of the same grains is steeper than 24.4 deg" in close
+    assert "`geometry.initial_slope_length_m`" in close   # what makes the steeper starts
     # a setting without a cyclic solution: tested against its phi and its joint-fit phi only, no box to close
     edge = strong.assign(run_id=["e1", "e2", "e3"], beta_steady_deg=[30.0, 33.0, 36.0])
     per_cycle.update({r: per_cycle["s1"] for r in edge["run_id"]})
     joint = {"phi_deg": 33.0, "phi_sd_deg": 4.0, "at_bound": False, "n": 6}
     materials["edge"] = {"is_base": False, "setting": "edge", "phi": 25.0, "phi_err": 1.2, "theory": predict(25.0, 42.0),
-                         "beta_cyclic_sd": float("nan"), "runs": edge, "joint": joint}
+                         "beta_cyclic_sd": float("nan"), "runs": edge, "starts": edge, "joint": joint}
     assert materials["edge"]["theory"]["cyclic_reason"]
     words, close = _second_regime(ctx)
     p_joint = 2 * stats.t.sf(0.0 / np.hypot(np.std([30.0, 33.0, 36.0], ddof=1) / np.sqrt(3), 4.0), 2)
@@ -185,7 +188,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     # the figure's groups: the base's starts, then each setting, each with the alternatives it has
     from analysis.reports.slope import _alternatives
     from analysis.views.reproduction import slope_alternatives_figure
-    materials["base"].update(setting="base", phi=14.0, phi_err=0.5, beta_cyclic_sd=0.3, runs=starts)
+    materials["base"].update(setting="base", phi=14.0, phi_err=0.5, beta_cyclic_sd=0.3, runs=starts, starts=starts)
     groups = _alternatives(ctx, starts)
     assert [g[0] for g in groups] == ["flat start", "20 deg start", "strong", "edge"]
     assert set(groups[0][2]) == {"beta_cyclic", "phi (force ratio)"}   # no joint fit, no shaken pile
@@ -201,4 +204,39 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     _slope_answer(doc, ctx, starts, _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, 0.2)]))
     (a,) = doc.answers
     assert "the second friction regime, flat starts only: strong" in a.answer
-    assert "a second friction regime's sloped starts: none measured; strong: its box" in a.closes
+    assert "strong: no sloped start measured; in its box (0.44 m" in a.closes
+
+
+def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_its_starts():
+    from analysis.physics.coulomb import predict
+    from analysis.reports.slope import _alternatives, _second_regime
+
+    starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
+    theory = predict(26.0, 10.0)   # beta_cyclic 23.2
+    slopes = {0.0: [18.0, 19.0, 17.0, 18.0], 23.0: [18.5, 17.5, 18.0, 19.0], 30.0: [24.0, 25.0, 26.0, 25.0]}
+    runs = pd.DataFrame([{"run_id": f"s{s:g}-{k}", "beta_steady_deg": b, "drive": "wall", "lid_kg": 0.0,
+                          "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s, "steady_from_cycle": 10}
+                         for s, bs in slopes.items() for k, b in enumerate(bs)])
+    per_cycle = {r: {"beta_deg": pd.Series(18.0, index=np.arange(20))} for r in runs["run_id"]}
+    materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0), "setting": "base", "phi": 14.0, "phi_err": 0.5,
+                          "beta_cyclic_sd": 0.3, "starts": starts, "runs": starts},
+                 "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
+                            "beta_cyclic_sd": 0.5, "runs": runs[runs["initial_slope_deg"] == 0], "starts": runs}}
+    ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
+    words, close = _second_regime(ctx)
+    assert words.startswith("; the second friction regime: strong (phi 26.0 deg): flat start 18 +/- ")
+    p = compare_to_theory(slopes[30.0], theory["beta_cyclic_deg"], 0.5).p_value
+    assert f"; 30 deg start 25 +/- 1.3 (n = 4) deg against its beta_cyclic {theory['beta_cyclic_deg']:.1f} +/- 0.5 " \
+           f"(p = {p:.2g})" in words
+    anova = stats.f_oneway(*slopes.values())
+    assert (f"; the starts differ from one another (one-way ANOVA over 3 starts, 12 runs: F = {anova.statistic:.2f}, "
+            f"p = {anova.pvalue:.2g})") in words
+    # the flat and the 23 deg starts lie below both (p 0.004-0.005); the 30 deg one excludes neither
+    # (p 0.069 against beta_cyclic, 0.42 against phi): each is open for one start of three
+    assert [compare_to_theory(v, theory["beta_cyclic_deg"], 0.5).p_value < 0.05 for v in slopes.values()] \
+        == [True, True, False]
+    assert "strong: beta_cyclic not excluded for 1 of 3 starts" in close
+    assert "strong: phi not excluded for 1 of 3 starts" in close
+    assert "no sloped start measured" not in close and "flat starts only" not in words
+    labels = [g[0] for g in _alternatives(ctx, starts)]
+    assert labels == ["flat start", "20 deg start", "strong", "strong\n23 deg start", "strong\n30 deg start"]

@@ -211,9 +211,9 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 
     study = load_study(study_file("campaign"))
     scenes = [r.scene for r in study.runs]
-    assert len(scenes) == 80 and all(s.bulldozer.until_steady for s in scenes)
+    assert len(scenes) == 88 and all(s.bulldozer.until_steady for s in scenes)
     assert all(s.bulldozer.steady_window_cycles >= 20 for s in scenes)  # 6 stopped rising slopes
-    assert [wedge_warning(s) for s in scenes] == [None] * 80
+    assert [wedge_warning(s) for s in scenes] == [None] * 88
     # more seeds where 4 left an answer open: 9 for each start at 20 mm, and for question 2's local
     # exponents 7 at 5 and 10 mm, 16 at 15 and 20 mm (the flat start)
     per_setting = pd.Series([(s.bulldozer.amplitude_m, s.geometry.initial_slope_deg) for s in scenes
@@ -246,14 +246,27 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     d = scenes[0].grains.diameter_m
     assert min(s.geometry.height_m for s in scenes) >= 20 * d
     assert sorted({s.bulldozer.amplitude_m / d for s in scenes}) == pytest.approx([1, 2, 3, 4])
-    starts = {(s.geometry.initial_slope_deg, s.geometry.initial_slope_pivot) for s in scenes}
+    base_scenes = [s for s in scenes if s.material.friction_deg == scenes[0].material.friction_deg]
+    starts = {(s.geometry.initial_slope_deg, s.geometry.initial_slope_pivot) for s in base_scenes}
     # flat, at the calibrated pile's beta_cyclic (equal mass), and steeper
     pooled = json.loads((ROOT / "runs" / "results" / "campaign-calibration" / "pooled.json").read_text())
     at_beta = {a for a, pivot in starts if pivot == "middle" and a < 20}
     assert len(at_beta) == 1 and at_beta.pop() == pytest.approx(pooled["beta_cyclic_deg"], abs=0.06)
     assert starts >= {(0.0, "wall"), (25.0, "middle")} and len(starts) == 3
-    base_phi = {s.material.bulk_friction_deg for s in scenes if s.material.friction_deg == scenes[0].material.friction_deg}
+    base_phi = {s.material.bulk_friction_deg for s in base_scenes}
     assert len(base_phi) == 1 and base_phi.pop() == pytest.approx(pooled["phi_from_ratio_deg"], abs=0.06)
+    # the second friction regime's starts: flat, at its beta_cyclic (20.5 deg at phi 23.9, phi_w 10) and
+    # steeper, 4 seeds each, with the flat pile's grains, sloped over a stretch that holds the slope's window
+    from analysis.physics.coulomb import predict
+    strong = [s for s in scenes if s.material.rolling_friction == 0.3]
+    by_start = pd.Series([s.geometry.initial_slope_deg for s in strong]).value_counts().to_dict()
+    assert by_start == {0.0: 4, 20.5: 4, 30.0: 4}
+    assert predict(23.9, 10.0)["beta_cyclic_deg"] == pytest.approx(20.5, abs=0.1)   # phi rounded
+    flat_grains = derive(next(s for s in strong if s.geometry.initial_slope_deg == 0)).n_grains_estimate
+    for s in (s for s in strong if s.geometry.initial_slope_deg):
+        g = s.geometry
+        assert g.initial_slope_pivot == "middle" and abs(derive(s).n_grains_estimate - flat_grains) <= 1
+        assert g.initial_slope_length_m >= 2 * d + g.height_m + s.bulldozer.amplitude_m
 
 
 def test_the_slope_drift_is_the_trend_of_the_window_only():

@@ -89,7 +89,7 @@ def _beta_cyclic_sd(phi, phi_w, phi_se, theory) -> float:
 def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibration_source: str = "",
               calibration_forces: dict | None = None) -> dict:
     """Per material: phi from the first cycle of its flat, free runs at the reference stroke
-    (mean, SE and the seeds' values), phi_w the contact wall friction, Coulomb's prediction and
+    (mean, SE and the seeds' values; `runs`, and `starts` its free runs of every initial slope), phi_w the contact wall friction, Coulomb's prediction and
     the uncertainty of beta_cyclic propagated from phi's. Where a material has seeds of a
     calibration of its own (`calibration_phi_deg[material]`, the base's also under None; read from
     `calibration_source`), they replace the runs' first cycles: more seeds of the same measurement,
@@ -97,7 +97,9 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
     (`calibration_forces`, or the runs' first cycles; `analysis.physics.calibration.fit_angles`),
     None with fewer than 2 seeds."""
     out, calibration, forces = {}, calibration_phi_deg or {}, calibration_forces or {}
-    flat = ref[(ref["initial_slope_deg"] == 0) & (ref["lid_kg"] == 0)]
+    free = ref[ref["lid_kg"] == 0]
+    every_start = dict(list(free.groupby("material", sort=False)))
+    flat = free[free["initial_slope_deg"] == 0]
     for material, g in flat.groupby("material", sort=False):
         is_base = bool(g["base_material"].iloc[0])
         seeds = calibration.get(material, ()) + (calibration.get(None, ()) if is_base else ())
@@ -113,7 +115,7 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
         theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None
         out[material] = {
             "is_base": is_base, "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
-            "phi_values": phi.to_numpy(), "runs": g, "theory": theory,
+            "phi_values": phi.to_numpy(), "runs": g, "starts": every_start[material], "theory": theory,
             "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory),
             "joint": _joint(pairs),
             "source": calibration_source if own else "the first cycle of these runs"}

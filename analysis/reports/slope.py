@@ -2,7 +2,7 @@
 and a steeper start: `slope_section` tests each start's steady slope against the alternatives of
 question 1 (Coulomb's beta_cyclic, the repose angle phi, and the vibrated repose angle of the same
 pile shaken in its box, also against the box's peak acceleration `gamma`), writes the question's
-answer, and adds the other friction regimes' flat starts against their own beta_cyclic.
+answer, and adds the other friction regimes' starts against their own beta_cyclic.
 """
 from __future__ import annotations
 
@@ -86,7 +86,7 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
                "Steady slope of each run (dots; squares: mean +/- Student-t 95%) per start and per setting, with "
                "the alternatives of question 1 (+/- their standard uncertainty): beta_cyclic, phi from the force "
                "ratio, phi from the joint fit, and the vibrated repose angle at the wall's x(t)",
-               pd.concat([starts] + [m["runs"] for m in ctx.materials.values() if not m["is_base"]]))
+               pd.concat([starts] + [_wall_driven(m) for m in ctx.materials.values() if not m["is_base"]]))
     _slope_answer(doc, ctx, starts, tests)
     doc.finding(f"Slope under cycles against beta_cyclic = {beta_c:.1f}{unc} deg: " + "; ".join(parts)
                 + f". Against the repose angle phi = {phi:.1f} deg: " + "; ".join(repose) + "." + vibrated)
@@ -283,10 +283,9 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
         settled = False
         closes.append("the vibrated repose angle: not measured (a study of this pile shaken in its box, "
                       "`bulldozer.drive = \"box\"`, named by the study file's `repose`)")
-    others = ctx.ref[~ctx.ref["base_material"] & (ctx.ref["initial_slope_deg"] > 0)]
-    if others.empty:
-        words, close = _second_regime(ctx)
-        answer += words
+    words, close = _second_regime(ctx)
+    answer += words
+    if close:
         closes.append(close)
     doc.answer(Answer("1. Slope selection: beta_cyclic, the repose angle or the vibrated one?", answer,
                       "each start's ensemble against beta_cyclic and phi with their uncertainty (t, n - 1 dof), "
@@ -296,8 +295,8 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
 
 
 def _wall_driven(mat) -> pd.DataFrame:
-    """A material's flat, free runs (`calibrate`) driven by the wall, not by the box."""
-    g = mat["runs"]
+    """A material's free runs of every start (`calibrate`) driven by the wall, not by the box."""
+    g = mat["starts"]
     return g[g["drive"] == "wall"]
 
 
@@ -323,9 +322,11 @@ def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Seri
     for mat in ctx.materials.values():
         if mat["is_base"] or mat["theory"] is None:
             continue
-        g = _wall_driven(mat)["beta_steady_deg"].dropna()
-        if len(g):
-            groups.append((mat["setting"].replace(", ", "\n"), g, of(mat)))
+        for slope, g in _wall_driven(mat).groupby("initial_slope_deg"):
+            g = g["beta_steady_deg"].dropna()
+            if len(g):
+                groups.append((mat["setting"].replace(", ", "\n") + (f"\n{slope:g} deg start" if slope else ""),
+                               g, of(mat)))
     return groups
 
 
@@ -344,49 +345,69 @@ def _starts_agree(starts: pd.DataFrame) -> tuple[str, float]:
 
 
 def _second_regime(ctx: Context) -> tuple[str, str]:
-    """Question 1 in the other friction regimes, where only flat starts were run: (their steady
-    slopes against their own beta_cyclic where they have one, their phi and their joint-fit phi,
-    for the answer; why no sloped start was run and what it would take, for what would close it).
-    An equal-mass start pivoted at L/2 meets the wall at h0 - (L/2) tan(beta), so in a box of
-    length L no such start is steeper than atan(2 h0 / L)."""
-    words, closes = [], []
+    """Question 1 in the other friction regimes: (each start's steady slope against its own
+    beta_cyclic where it has one, its phi and its joint-fit phi, and whether the starts agree, for
+    the answer; what is still open and what would close it, for what would close it). A plane start
+    of equal mass meets the wall at h0 - (L/2) tan(beta), so in a box of length L no plane start is
+    steeper than atan(2 h0 / L); a start sloped over a stretch from the wall and level beyond
+    (`geometry.initial_slope_length_m`) holds the same grains at a steeper slope."""
+    words, closes, sloped = [], [], False
     for mat in ctx.materials.values():
         t = mat["theory"]
         if mat["is_base"] or t is None:
             continue
-        g = _wall_driven(mat)
-        v = g["beta_steady_deg"].dropna()
-        if v.empty:
+        runs = _wall_driven(mat)
+        by_start = {s: g["beta_steady_deg"].dropna() for s, g in runs.groupby("initial_slope_deg")}
+        by_start = {s: v for s, v in by_start.items() if len(v)}
+        if not by_start:
             continue
+        sloped |= len(by_start) > 1
         phi, phi_se = mat["phi"], mat["phi_err"]
-        parts = []
-        if not t["cyclic_reason"]:
-            beta_c, sd = t["beta_cyclic_deg"], mat["beta_cyclic_sd"]
-            test = (f" (p = {compare_to_theory(v, beta_c, sd).p_value:.2g})" if len(v) > 1 and np.isfinite(sd) else
-                    " (untested: phi's interval reaches where no cyclic solution exists)" if len(v) > 1 else "")
-            parts.append(f"beta_cyclic {beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test)
-        parts.append(f"phi {phi:.1f}" + (f" +/- {phi_se:.1f} (p = {compare_to_theory(v, phi, phi_se).p_value:.2g})"
-                                         if len(v) > 1 and np.isfinite(phi_se) else ""))
-        parts += _against_joint(v, mat.get("joint"))
-        drift = slope_drift(ctx.per_cycle, g).dropna()
-        words.append(f"{mat['setting']} (phi {phi:.1f} deg): flat start {_pm(v)} deg"
-                     + (" (no beta_cyclic at its mean phi)" if t["cyclic_reason"] else "")
-                     + " against its " + (", its ".join(parts[:-1]) + " and its " if len(parts) > 1 else "") + parts[-1]
+        cyclic = not t["cyclic_reason"]
+        beta_c, sd = (t["beta_cyclic_deg"], mat["beta_cyclic_sd"]) if cyclic else (float("nan"), float("nan"))
+        per_start, differ = [], {}
+        for slope, v in by_start.items():
+            parts = []
+            if cyclic:
+                p = compare_to_theory(v, beta_c, sd).p_value if len(v) > 1 and np.isfinite(sd) else float("nan")
+                test = (f" (p = {p:.2g})" if np.isfinite(p) else
+                        " (untested: phi's interval reaches where no cyclic solution exists)" if len(v) > 1 else "")
+                parts.append(f"beta_cyclic {beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test)
+                differ.setdefault("beta_cyclic", []).append(p < 0.05 if np.isfinite(p) else None)
+            p = compare_to_theory(v, phi, phi_se).p_value if len(v) > 1 and np.isfinite(phi_se) else float("nan")
+            parts.append(f"phi {phi:.1f}" + (f" +/- {phi_se:.1f} (p = {p:.2g})" if np.isfinite(p) else ""))
+            differ.setdefault("phi", []).append(p < 0.05 if np.isfinite(p) else None)
+            parts += _against_joint(v, mat.get("joint"))
+            per_start.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start {_pm(v)} deg"
+                             + (" (no beta_cyclic at its mean phi)" if not cyclic else "")
+                             + " against its " + (", its ".join(parts[:-1]) + " and its " if len(parts) > 1 else "")
+                             + parts[-1])
+        agree, p_agree = _starts_agree(runs) if len(by_start) > 1 else ("", float("nan"))
+        drift = slope_drift(ctx.per_cycle, runs).dropna()
+        words.append(f"{mat['setting']} (phi {phi:.1f} deg): " + "; ".join(per_start) + agree
                      + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else ""))
-        if t["cyclic_reason"]:
+        if len(by_start) > 1:
+            for name, flags in differ.items():
+                if not all(flags):
+                    closes.append(f"{mat['setting']}: {name} not excluded for {flags.count(False) + flags.count(None)} "
+                                  f"of {len(flags)} starts (more runs per start)")
+            if p_agree >= 0.05 and min(map(len, by_start.values())) < 4:
+                closes.append(f"{mat['setting']}: whether its starts reach one slope, with fewer than 4 runs a start")
             continue
-        h0, length = float(g["h0_nominal_m"].iloc[0]), float(g["length_m"].iloc[0])
+        if not cyclic:
+            continue
+        h0, length = float(runs["h0_nominal_m"].iloc[0]), float(runs["length_m"].iloc[0])
         steepest = math.degrees(math.atan(2 * h0 / length))
-        closes.append(f"{mat['setting']}: its box ({length:g} m, for its cyclic wedge) holds no equal-mass start "
-                      f"steeper than {steepest:.1f} deg (the surface would meet the floor at the wall), against its "
-                      f"beta_cyclic {beta_c:.1f}; the box the wedge needs grows with h0 (a deeper pile does not help), "
-                      "and a plane through any point but L/2 holds another mass (nearer the wall more grains), so "
-                      "starts at and above it with the same grains need a surface other than a plane")
+        closes.append(f"{mat['setting']}: no sloped start measured; in its box ({length:g} m, for its cyclic wedge) no "
+                      f"plane start of the same grains is steeper than {steepest:.1f} deg (it would meet the floor at "
+                      f"the wall), against its beta_cyclic {beta_c:.1f}: starts at and above it sloped over a stretch "
+                      "from the wall and level beyond (`geometry.initial_slope_length_m`, with the middle pivot), "
+                      "as many runs a start")
     if not words:
         return "", ("a second friction regime: no sloped start measured outside the base material (the regime's "
                     "starts at its own beta_cyclic and steeper, with as many runs per start)")
-    return ("; the second friction regime, flat starts only: " + "; ".join(words),
-            "a second friction regime's sloped starts: none measured" + "".join(f"; {c}" for c in closes))
+    return ("; the second friction regime" + ("" if sloped else ", flat starts only") + ": " + "; ".join(words),
+            "; ".join(closes))
 
 
 def _against_joint(values, joint: dict | None) -> list[str]:
