@@ -129,6 +129,10 @@ def test_the_slope_question_stays_open_without_the_shaken_pile_and_says_what_res
     assert "phi (10.0 deg): to resolve 2 at the pooled SD 1.6 (4 dof) and the theory's 0.2: " in a.closes
 
 
+def _doc(tmp_path):
+    return Doc(Measured(pd.DataFrame({"x": [1]}), {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+
+
 def test_the_answers_stand_before_the_summary_and_in_the_json(tmp_path):
     m = Measured(pd.DataFrame({"x": [1]}), {}, {}, "s", "s.toml", "runs/s", [])
     doc = Doc(m, tmp_path / "figures", tmp_path)
@@ -160,7 +164,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
                  "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
                             "beta_cyclic_sd": 0.5, "runs": strong, "starts": strong}}
     ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
-    words, close = _second_regime(ctx)
+    words, close = _second_regime(_doc(tmp_path), ctx)
     p = stats.ttest_1samp([18.0, 19.0, 17.0], theory["beta_cyclic_deg"]).pvalue  # with a theory SD of 0.5: larger
     assert f"strong (phi 26.0 deg): flat start 18 +/- 2.5 (n = 3) deg against its beta_cyclic " \
            f"{theory['beta_cyclic_deg']:.1f} +/- 0.5 (p = " in words
@@ -179,7 +183,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     materials["edge"] = {"is_base": False, "setting": "edge", "phi": 25.0, "phi_err": 1.2, "theory": predict(25.0, 42.0),
                          "beta_cyclic_sd": float("nan"), "runs": edge, "starts": edge, "joint": joint}
     assert materials["edge"]["theory"]["cyclic_reason"]
-    words, close = _second_regime(ctx)
+    words, close = _second_regime(_doc(tmp_path), ctx)
     p_joint = 2 * stats.t.sf(0.0 / np.hypot(np.std([30.0, 33.0, 36.0], ddof=1) / np.sqrt(3), 4.0), 2)
     assert ("edge (phi 25.0 deg): flat start 33 +/- 7.5 (n = 3) deg (no beta_cyclic at its mean phi) against its phi "
             "25.0 +/- 1.2 (p = ") in words
@@ -198,7 +202,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     assert [t.get_text() for t in ax.get_xticklabels()] == ["flat start", "20 deg start", "strong", "edge"]
     joint["at_bound"] = True
     assert set(_alternatives(ctx, starts)[3][2]) == {"phi (force ratio)"}   # a fit at its bound is not drawn
-    assert "its joint-fit phi 33.0 (n = 6, at the fit's bound: untested)" in _second_regime(ctx)[0]
+    assert "its joint-fit phi 33.0 (n = 6, at the fit's bound: untested)" in _second_regime(_doc(tmp_path), ctx)[0]
     del materials["edge"]
     doc = Doc(Measured(starts, {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
     _slope_answer(doc, ctx, starts, _tests(starts, [("beta_cyclic (9.0 deg)", 9.0, 0.2)]))
@@ -207,7 +211,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     assert "strong: no sloped start measured; in its box (0.44 m" in a.closes
 
 
-def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_its_starts():
+def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_its_starts(tmp_path):
     from analysis.physics.coulomb import predict
     from analysis.reports.slope import _alternatives, _second_regime
 
@@ -223,8 +227,12 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
                  "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
                             "beta_cyclic_sd": 0.5, "runs": runs[runs["initial_slope_deg"] == 0], "starts": runs}}
     ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
-    words, close = _second_regime(ctx)
+    doc = _doc(tmp_path)
+    words, close = _second_regime(doc, ctx)
     assert words.startswith("; the second friction regime: strong (phi 26.0 deg): flat start 18 +/- ")
+    steep = next(n for n in doc.numbers if n["key"] == "regime[strong].beta_steady_deg.start_30")
+    assert steep["values"] == slopes[30.0] and steep["p_against_beta_cyclic"] == pytest.approx(
+        compare_to_theory(slopes[30.0], theory["beta_cyclic_deg"], 0.5).p_value)
     p = compare_to_theory(slopes[30.0], theory["beta_cyclic_deg"], 0.5).p_value
     assert f"; 30 deg start 25 +/- 1.3 (n = 4) deg against its beta_cyclic {theory['beta_cyclic_deg']:.1f} +/- 0.5 " \
            f"(p = {p:.2g})" in words

@@ -283,7 +283,7 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
         settled = False
         closes.append("the vibrated repose angle: not measured (a study of this pile shaken in its box, "
                       "`bulldozer.drive = \"box\"`, named by the study file's `repose`)")
-    words, close = _second_regime(ctx)
+    words, close = _second_regime(doc, ctx)
     answer += words
     if close:
         closes.append(close)
@@ -344,10 +344,11 @@ def _starts_agree(starts: pd.DataFrame) -> tuple[str, float]:
             float(test.pvalue))
 
 
-def _second_regime(ctx: Context) -> tuple[str, str]:
+def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str]:
     """Question 1 in the other friction regimes: (each start's steady slope against its own
     beta_cyclic where it has one, its phi and its joint-fit phi, and whether the starts agree, for
-    the answer; what is still open and what would close it, for what would close it). A plane start
+    the answer; what is still open and what would close it, for what would close it); each start's
+    slope and p-values go to the .json summary (`regime[setting].beta_steady_deg.start_S`). A plane start
     of equal mass meets the wall at h0 - (L/2) tan(beta), so in a box of length L no plane start is
     steeper than atan(2 h0 / L); a start sloped over a stretch from the wall and level beyond
     (`geometry.initial_slope_length_m`) holds the same grains at a steeper slope."""
@@ -367,17 +368,22 @@ def _second_regime(ctx: Context) -> tuple[str, str]:
         beta_c, sd = (t["beta_cyclic_deg"], mat["beta_cyclic_sd"]) if cyclic else (float("nan"), float("nan"))
         per_start, differ = [], {}
         for slope, v in by_start.items():
-            parts = []
+            parts, p_values = [], {}
             if cyclic:
                 p = compare_to_theory(v, beta_c, sd).p_value if len(v) > 1 and np.isfinite(sd) else float("nan")
                 test = (f" (p = {p:.2g})" if np.isfinite(p) else
                         " (untested: phi's interval reaches where no cyclic solution exists)" if len(v) > 1 else "")
                 parts.append(f"beta_cyclic {beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test)
                 differ.setdefault("beta_cyclic", []).append(p < 0.05 if np.isfinite(p) else None)
+                p_values["p_against_beta_cyclic"] = p
             p = compare_to_theory(v, phi, phi_se).p_value if len(v) > 1 and np.isfinite(phi_se) else float("nan")
             parts.append(f"phi {phi:.1f}" + (f" +/- {phi_se:.1f} (p = {p:.2g})" if np.isfinite(p) else ""))
             differ.setdefault("phi", []).append(p < 0.05 if np.isfinite(p) else None)
+            p_values["p_against_phi"] = p
             parts += _against_joint(v, mat.get("joint"))
+            doc.number(f"regime[{mat['setting']}].beta_steady_deg.start_{slope:g}", v, "deg",
+                       beta_cyclic_deg=beta_c if cyclic else None, phi_deg=phi,
+                       **{k: (float(x) if np.isfinite(x) else None) for k, x in p_values.items()})
             per_start.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start {_pm(v)} deg"
                              + (" (no beta_cyclic at its mean phi)" if not cyclic else "")
                              + " against its " + (", its ".join(parts[:-1]) + " and its " if len(parts) > 1 else "")
