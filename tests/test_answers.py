@@ -59,6 +59,35 @@ def test_an_exponent_decides_when_exactly_one_alternative_or_none_survives(b, se
     assert verdict in text and ok is decided and "(95%, 10 dof)" in text
 
 
+def test_the_speeds_local_exponents_are_tested_pair_by_pair_and_a_creeping_stroke_only_bounds_its_own(tmp_path):
+    from analysis.reports.measurements import power_law
+    from analysis.reports.scaling import _scaling_answers
+
+    strokes = np.repeat([0.005, 0.01, 0.02], 6)
+    # speed ~ x0^2 up to 10 mm, ~ x0^1 beyond; a tight spread of log speed at 5 and 10 mm, a wide one at 20
+    tight, wide = [0.05, -0.05, 0.03, -0.03, 0.0, 0.0], [1.5, -1.5, 1.0, -1.0, 0.0, 0.0]
+    speed = np.where(strokes <= 0.01, (strokes / 0.01) ** 2, strokes / 0.01) * np.exp(tight + tight + wide)
+    sweep = pd.DataFrame({"amplitude_m": strokes, "speed": speed, "roll_flux": speed, "wall_s": 100.0,
+                          "D_xx": speed, "peclet_flowing": 1.0 + 0 * speed})
+    fits = {q: power_law(strokes, speed) for q in ("speed", "roll_flux")}
+    doc = _doc(tmp_path)
+    _scaling_answers(doc, sweep, fits, power_law(speed, speed * 1.0001), None, [])
+    (a, _) = doc.answers
+    small = power_law(strokes[:12], speed[:12])
+    lo_text, lo_ok = _exponent_decision(small, (1, 2))
+    assert lo_ok and lo_text.startswith("2.") and f"5 to 10 mm x0^{lo_text}" in a.answer
+    hi_text, hi_ok = _exponent_decision(power_law(strokes[6:], speed[6:]), (1, 2))
+    assert not hi_ok and f"10 to 20 mm x0^{hi_text}" in a.answer
+    assert "between 10 and 20 mm: exponents 1 apart" in a.closes and "between 5 and 10" not in a.closes
+    # the 5 mm runs creeping: their speed an upper bound, the exponent above them a lower bound, untested
+    doc = _doc(tmp_path)
+    _scaling_answers(doc, sweep, fits, power_law(speed, speed * 1.0001), None, [0.005])
+    (a, _) = doc.answers
+    assert (f"5 to 10 mm x0^{small['exponent']:.2f} (SE {small['exponent_err']:.2f}, 10 dof), a lower bound (the 5 mm "
+            "runs still creep") in a.answer and "between 5 and 10 mm: a speed of the creeping stroke" in a.closes
+    assert f"10 to 20 mm x0^{hi_text}" in a.answer   # neither stroke creeps
+
+
 def _starts(betas_by_start):
     rows = [{"initial_slope_deg": s, "seed": k + 1, "beta_steady_deg": b, "wall_s": 600.0, "core_s": 600.0,
              "base_material": True, "beta_initial_deg": s}

@@ -131,6 +131,17 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
                    if np.isfinite(d_fit["exponent_err"]) else "."))
 
 
+def _creep_bound(lo: float, hi: float, creeping) -> str:
+    """What a creeping stroke (its speed an upper bound on the convection) makes of the local
+    exponent between `lo` and `hi`: a lower bound when it is the smaller stroke, an upper one when
+    the larger, nothing said when both or neither creep."""
+    low, high = lo in creeping, hi in creeping
+    if low == high:
+        return ""
+    return (f"a {'lower' if low else 'upper'} bound (the {(lo if low else hi) * 1e3:g} mm runs still creep, "
+            "their speed an upper bound on the convection)")
+
+
 def _exponent_decision(fit: dict, targets) -> tuple[str, bool]:
     """A fitted exponent with its t interval against the alternatives `targets`, in words, and
     whether it decides between them: exactly one consistent (p >= 0.05), or none."""
@@ -150,8 +161,9 @@ def _exponent_decision(fit: dict, targets) -> tuple[str, bool]:
 def _scaling_answers(doc: "Doc", sweep: pd.DataFrame, fits: dict, d_fit: dict, pe_fit: dict | None,
                      creeping: list) -> None:
     """Questions 2 and 3's rows of the answers: the exponents over the sweep against the paper's
-    alternatives, and the runs per stroke that would decide what they leave open (the global
-    exponent, and the local ones between the first and the last pair of neighbouring strokes)."""
+    alternatives, the speed's local exponent between each pair of neighbouring strokes (t on a line
+    through their runs, n - 2 dof) against the same, and the runs per stroke that would decide what
+    they leave open."""
     core = float(_core_s(sweep).median())
     strokes = np.sort(sweep["amplitude_m"].unique())
     n = "/".join(str(int((sweep["amplitude_m"] == a).sum())) for a in strokes)
@@ -167,11 +179,27 @@ def _scaling_answers(doc: "Doc", sweep: pd.DataFrame, fits: dict, d_fit: dict, p
                               ("flux_band", "up the band")) if q in sweep and sweep[q].notna().sum() >= 3]
     if layers:
         words.append("the boundary layers' fluxes (not part of the verdict): " + ", ".join(layers))
-    pairs = [(strokes[0], strokes[1])] + ([(strokes[-2], strokes[-1])] if len(strokes) > 2 else [])
-    for lo, hi in pairs:
+    local = []
+    for lo, hi in zip(strokes[:-1], strokes[1:]):
         pair = sweep[sweep["amplitude_m"].isin((lo, hi))]
-        closes.append(f"the local exponent of the speed between {lo * 1e3:g} and {hi * 1e3:g} mm: "
-                      + close_exponent(pair["amplitude_m"], pair["speed"], core))
+        fit = power_law(pair["amplitude_m"], pair["speed"])
+        span = f"{lo * 1e3:g} to {hi * 1e3:g} mm"
+        bound = _creep_bound(lo, hi, creeping)
+        if bound and np.isfinite(fit["exponent_err"]):
+            local.append(f"{span} x0^{fit['exponent']:.2f} (SE {fit['exponent_err']:.2f}, {fit['points'] - 2} dof), "
+                         f"{bound}: not tested against 1 and 2")
+            closes.append(f"the local exponent of the speed between {lo * 1e3:g} and {hi * 1e3:g} mm: a speed of "
+                          "the creeping stroke free of its creep (the roll's own circulation, or runs long enough "
+                          "for the creep to stop)")
+            continue
+        text, ok = _exponent_decision(fit, (1, 2))
+        local.append(f"{span} x0^{text}" if not text.startswith("too few") else f"{span}: {text}")
+        if not ok:
+            closes.append(f"the local exponent of the speed between {lo * 1e3:g} and {hi * 1e3:g} mm: "
+                          + close_exponent(pair["amplitude_m"], pair["speed"], core))
+    if local:
+        words.append("the speed's local exponents (a line through the runs of two neighbouring strokes): "
+                     + ", ".join(local))
     if creeping:
         words.append(f"strokes of {', '.join(f'{a * 1e3:g}' for a in creeping)} mm still creep")
     doc.answer(Answer("2. Convection against stroke: exponent 2 (small strokes) or 1?", "; ".join(words),
