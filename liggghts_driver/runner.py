@@ -302,6 +302,9 @@ def _holding_folder_lock(run):
                 remove_forced_restarts(directory)
             if manifest.get("driver_pid") == os.getpid() and "provenance" not in manifest:
                 manifest = _record_provenance(directory, manifest)
+            if "refused" in manifest:  # this attempt went through: an earlier refusal no longer stands
+                manifest = {k: v for k, v in manifest.items() if k != "refused"}
+                write_json_atomic(directory / MANIFEST, manifest)
             return manifest
 
     return locked

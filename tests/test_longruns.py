@@ -248,6 +248,18 @@ def test_a_refused_run_keeps_the_earlier_manifest_and_records_why_it_did_not_sta
 
 
 @pytest.mark.liggghts
+def test_a_refusal_is_cleared_once_the_folder_is_asked_for_what_it_holds(finished):
+    scene, run = finished
+    fewer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=1))
+    with pytest.raises(InvalidInput, match="cannot shorten"):
+        run_scene(fewer, run, progress=False)
+    assert "cannot shorten" in read_manifest(run)["refused"]["reason"]
+    assert read_manifest(run)["status"] == "done"
+    again = run_scene(scene, run, progress=False)   # finished: left as it is
+    assert "refused" not in again and "refused" not in read_manifest(run)
+
+
+@pytest.mark.liggghts
 def test_from_scratch_starts_an_unfinished_run_again_from_the_fill(finished, tmp_path):
     import shutil
 
