@@ -209,6 +209,11 @@ def test_extending_refuses_fewer_cycles_or_another_scene(finished):
 
     with pytest.raises(EmbankmentError, match="different scene"):
         run_scene(other, run, progress=False)
+    # the finished run's record stays, with the last refusal; asked for what it holds, the refusal goes
+    m = read_manifest(run)
+    assert m["status"] == "done" and "different scene" in m["refused"]["reason"]
+    again = run_scene(scene, run, progress=False)
+    assert "refused" not in again and "refused" not in read_manifest(run)
 
 
 @pytest.mark.parametrize("status, checkpoint_cycle, match, other", [
@@ -245,18 +250,6 @@ def test_a_refused_run_keeps_the_earlier_manifest_and_records_why_it_did_not_sta
     m = read_manifest(tmp_path)
     assert {k: m[k] for k in earlier} == earlier and checkpoint.read_bytes() == b"x"
     assert m["refused"]["reason"] == str(refusal.value) and m["refused"]["at"]
-
-
-@pytest.mark.liggghts
-def test_a_refusal_is_cleared_once_the_folder_is_asked_for_what_it_holds(finished):
-    scene, run = finished
-    fewer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=1))
-    with pytest.raises(InvalidInput, match="cannot shorten"):
-        run_scene(fewer, run, progress=False)
-    assert "cannot shorten" in read_manifest(run)["refused"]["reason"]
-    assert read_manifest(run)["status"] == "done"
-    again = run_scene(scene, run, progress=False)   # finished: left as it is
-    assert "refused" not in again and "refused" not in read_manifest(run)
 
 
 @pytest.mark.liggghts
