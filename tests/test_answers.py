@@ -272,8 +272,15 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     # (p 0.069 against beta_cyclic, 0.42 against phi): each is open for one start of three
     assert [compare_to_theory(v, theory["beta_cyclic_deg"], 0.5).p_value < 0.05 for v in slopes.values()] \
         == [True, True, False]
-    assert "strong: beta_cyclic not excluded for 1 of 3 starts" in close
-    assert "strong: phi not excluded for 1 of 3 starts" in close
+    assert "strong: not excluded: beta_cyclic for 1 of 3 starts, phi for 1 of 3 starts (more runs per start)" in close
     assert "no sloped start measured" not in close and "flat starts only" not in words
     labels = [g[0] for g in _alternatives(ctx, starts)]
     assert labels == ["flat start", "20 deg start", "strong", "strong\n23 deg start", "strong\n30 deg start"]
+    # a third regime with flat starts only is not asked for once one other regime has its starts
+    flat_only = runs[runs["initial_slope_deg"] == 0].assign(run_id=lambda f: "r" + f["run_id"])
+    per_cycle.update({r: per_cycle["s0-0"] for r in flat_only["run_id"]})
+    materials["rough"] = {**materials["strong"], "setting": "rough", "runs": flat_only, "starts": flat_only}
+    words, close = _second_regime(_doc(tmp_path), ctx)
+    assert "rough (phi 26.0 deg): flat start" in words and "rough: no sloped start measured" not in close
+    del materials["strong"]
+    assert "rough: no sloped start measured" in _second_regime(_doc(tmp_path), ctx)[1]

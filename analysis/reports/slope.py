@@ -352,7 +352,7 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str]:
     of equal mass meets the wall at h0 - (L/2) tan(beta), so in a box of length L no plane start is
     steeper than atan(2 h0 / L); a start sloped over a stretch from the wall and level beyond
     (`geometry.initial_slope_length_m`) holds the same grains at a steeper slope."""
-    words, closes, sloped = [], [], False
+    words, closes, unmeasured, sloped = [], [], [], False
     for mat in ctx.materials.values():
         t = mat["theory"]
         if mat["is_base"] or t is None:
@@ -393,27 +393,29 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str]:
         words.append(f"{mat['setting']} (phi {phi:.1f} deg): " + "; ".join(per_start) + agree
                      + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else ""))
         if len(by_start) > 1:
-            for name, flags in differ.items():
-                if not all(flags):
-                    closes.append(f"{mat['setting']}: {name} not excluded for {flags.count(False) + flags.count(None)} "
-                                  f"of {len(flags)} starts (more runs per start)")
-            if p_agree >= 0.05 and min(map(len, by_start.values())) < 4:
-                closes.append(f"{mat['setting']}: whether its starts reach one slope, with fewer than 4 runs a start")
+            open_ = [f"{name} for {flags.count(False) + flags.count(None)} of {len(flags)} starts"
+                     for name, flags in differ.items() if not all(flags)]
+            few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
+            if open_ or few:
+                closes.append(f"{mat['setting']}: " + "; ".join(
+                    ([f"not excluded: {', '.join(open_)} (more runs per start)"] if open_ else [])
+                    + (["whether its starts reach one slope: fewer than 4 runs a start"] if few else [])))
             continue
         if not cyclic:
             continue
         h0, length = float(runs["h0_nominal_m"].iloc[0]), float(runs["length_m"].iloc[0])
         steepest = math.degrees(math.atan(2 * h0 / length))
-        closes.append(f"{mat['setting']}: no sloped start measured; in its box ({length:g} m, for its cyclic wedge) no "
-                      f"plane start of the same grains is steeper than {steepest:.1f} deg (it would meet the floor at "
-                      f"the wall), against its beta_cyclic {beta_c:.1f}: starts at and above it sloped over a stretch "
-                      "from the wall and level beyond (`geometry.initial_slope_length_m`, with the middle pivot), "
-                      "as many runs a start")
+        unmeasured.append(f"{mat['setting']}: no sloped start measured; in its box ({length:g} m, for its cyclic wedge) "
+                          f"no plane start of the same grains is steeper than {steepest:.1f} deg (it would meet the floor "
+                          f"at the wall), against its beta_cyclic {beta_c:.1f}: starts at and above it sloped over a "
+                          "stretch from the wall and level beyond (`geometry.initial_slope_length_m`, with the middle "
+                          "pivot), as many runs a start")
     if not words:
         return "", ("a second friction regime: no sloped start measured outside the base material (the regime's "
                     "starts at its own beta_cyclic and steeper, with as many runs per start)")
+    # one other regime with sloped starts is the question's second; the rest then need none
     return ("; the second friction regime" + ("" if sloped else ", flat starts only") + ": " + "; ".join(words),
-            "; ".join(closes))
+            "; ".join(closes + ([] if sloped else unmeasured)))
 
 
 def _against_joint(values, joint: dict | None) -> list[str]:
