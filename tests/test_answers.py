@@ -193,7 +193,8 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
                  "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
                             "beta_cyclic_sd": 0.5, "runs": strong, "starts": strong}}
     ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
-    words, close = _second_regime(_doc(tmp_path), ctx)
+    words, close, decided = _second_regime(_doc(tmp_path), ctx)
+    assert decided is None   # no sloped start in another regime: the base alone decides
     p = stats.ttest_1samp([18.0, 19.0, 17.0], theory["beta_cyclic_deg"]).pvalue  # with a theory SD of 0.5: larger
     assert f"strong (phi 26.0 deg): flat start 18 +/- 2.5 (n = 3) deg against its beta_cyclic " \
            f"{theory['beta_cyclic_deg']:.1f} +/- 0.5 (p = " in words
@@ -212,7 +213,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     materials["edge"] = {"is_base": False, "setting": "edge", "phi": 25.0, "phi_err": 1.2, "theory": predict(25.0, 42.0),
                          "beta_cyclic_sd": float("nan"), "runs": edge, "starts": edge, "joint": joint}
     assert materials["edge"]["theory"]["cyclic_reason"]
-    words, close = _second_regime(_doc(tmp_path), ctx)
+    words, close, _ = _second_regime(_doc(tmp_path), ctx)
     p_joint = 2 * stats.t.sf(0.0 / np.hypot(np.std([30.0, 33.0, 36.0], ddof=1) / np.sqrt(3), 4.0), 2)
     assert ("edge (phi 25.0 deg): flat start 33 +/- 7.5 (n = 3) deg (no beta_cyclic at its mean phi) against its phi "
             "25.0 +/- 1.2 (p = ") in words
@@ -257,7 +258,7 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
                             "beta_cyclic_sd": 0.5, "runs": runs[runs["initial_slope_deg"] == 0], "starts": runs}}
     ctx = Context(starts, starts, starts, starts, materials, per_cycle, {})
     doc = _doc(tmp_path)
-    words, close = _second_regime(doc, ctx)
+    words, close, decided = _second_regime(doc, ctx)
     assert words.startswith("; the second friction regime: strong (phi 26.0 deg): flat start 18 +/- ")
     steep = next(n for n in doc.numbers if n["key"] == "regime[strong].beta_steady_deg.start_30")
     assert steep["values"] == slopes[30.0] and steep["p_against_beta_cyclic"] == pytest.approx(
@@ -273,6 +274,12 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     assert [compare_to_theory(v, theory["beta_cyclic_deg"], 0.5).p_value < 0.05 for v in slopes.values()] \
         == [True, True, False]
     assert "strong: not excluded: beta_cyclic for 1 of 3 starts, phi for 1 of 3 starts (more runs per start)" in close
+    assert decided is False   # so question 1 is not settled, whatever the base says
+    # every start far below both alternatives, 4 runs each: decided (none of them)
+    low = runs.assign(beta_steady_deg=runs["beta_steady_deg"] - runs["initial_slope_deg"].map({0.0: 0, 23.0: 0, 30.0: 7}))
+    materials["strong"] = {**materials["strong"], "starts": low}
+    assert _second_regime(_doc(tmp_path), ctx)[2] is True
+    materials["strong"] = {**materials["strong"], "starts": runs}
     assert "no sloped start measured" not in close and "flat starts only" not in words
     labels = [g[0] for g in _alternatives(ctx, starts)]
     assert labels == ["flat start", "20 deg start", "strong", "strong\n23 deg start", "strong\n30 deg start"]
@@ -280,7 +287,7 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     flat_only = runs[runs["initial_slope_deg"] == 0].assign(run_id=lambda f: "r" + f["run_id"])
     per_cycle.update({r: per_cycle["s0-0"] for r in flat_only["run_id"]})
     materials["rough"] = {**materials["strong"], "setting": "rough", "runs": flat_only, "starts": flat_only}
-    words, close = _second_regime(_doc(tmp_path), ctx)
+    words, close, _ = _second_regime(_doc(tmp_path), ctx)
     assert "rough (phi 26.0 deg): flat start" in words and "rough: no sloped start measured" not in close
     del materials["strong"]
     assert "rough: no sloped start measured" in _second_regime(_doc(tmp_path), ctx)[1]

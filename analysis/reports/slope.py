@@ -283,10 +283,12 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
         settled = False
         closes.append("the vibrated repose angle: not measured (a study of this pile shaken in its box, "
                       "`bulldozer.drive = \"box\"`, named by the study file's `repose`)")
-    words, close = _second_regime(doc, ctx)
+    words, close, decided = _second_regime(doc, ctx)
     answer += words
     if close:
         closes.append(close)
+    if decided is False:   # a second regime's starts measured and not yet decided
+        settled = False
     doc.answer(Answer("1. Slope selection: beta_cyclic, the repose angle or the vibrated one?", answer,
                       "each start's ensemble against beta_cyclic and phi with their uncertainty (t, n - 1 dof), "
                       "against the shaken pile by Welch's t (paired where they are the same piles); "
@@ -344,15 +346,18 @@ def _starts_agree(starts: pd.DataFrame) -> tuple[str, float]:
             float(test.pvalue))
 
 
-def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str]:
+def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
     """Question 1 in the other friction regimes: (each start's steady slope against its own
     beta_cyclic where it has one, its phi and its joint-fit phi, and whether the starts agree, for
-    the answer; what is still open and what would close it, for what would close it); each start's
-    slope and p-values go to the .json summary (`regime[setting].beta_steady_deg.start_S`). A plane start
+    the answer; what is still open and what would close it, for what would close it; whether the
+    regimes with sloped starts are decided as the base is, None where none has them); each start's
+    slope and p-values go to the .json summary (`regime[setting].beta_steady_deg.start_S`). A
+    regime is decided when every alternative is excluded for every start, or one holds for every
+    start (at least 4 runs a start, the starts not differing) and the others are excluded. A plane start
     of equal mass meets the wall at h0 - (L/2) tan(beta), so in a box of length L no plane start is
     steeper than atan(2 h0 / L); a start sloped over a stretch from the wall and level beyond
     (`geometry.initial_slope_length_m`) holds the same grains at a steeper slope."""
-    words, closes, unmeasured, sloped = [], [], [], False
+    words, closes, unmeasured, sloped, decided = [], [], [], False, []
     for mat in ctx.materials.values():
         t = mat["theory"]
         if mat["is_base"] or t is None:
@@ -396,6 +401,8 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str]:
             open_ = [f"{name} for {flags.count(False) + flags.count(None)} of {len(flags)} starts"
                      for name, flags in differ.items() if not all(flags)]
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
+            holds = [name for name, flags in differ.items() if flags.count(False) == len(flags)]
+            decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
             if open_ or few:
                 closes.append(f"{mat['setting']}: " + "; ".join(
                     ([f"not excluded: {', '.join(open_)} (more runs per start)"] if open_ else [])
@@ -412,10 +419,10 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str]:
                           "pivot), as many runs a start")
     if not words:
         return "", ("a second friction regime: no sloped start measured outside the base material (the regime's "
-                    "starts at its own beta_cyclic and steeper, with as many runs per start)")
+                    "starts at its own beta_cyclic and steeper, with as many runs per start)"), None
     # one other regime with sloped starts is the question's second; the rest then need none
     return ("; the second friction regime" + ("" if sloped else ", flat starts only") + ": " + "; ".join(words),
-            "; ".join(closes + ([] if sloped else unmeasured)))
+            "; ".join(closes + ([] if sloped else unmeasured)), all(decided) if decided else None)
 
 
 def _against_joint(values, joint: dict | None) -> list[str]:
