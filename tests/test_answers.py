@@ -249,7 +249,8 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     theory = predict(26.0, 10.0)   # beta_cyclic 23.2
     slopes = {0.0: [18.0, 19.0, 17.0, 18.0], 23.0: [18.5, 17.5, 18.0, 19.0], 30.0: [24.0, 25.0, 26.0, 25.0]}
     runs = pd.DataFrame([{"run_id": f"s{s:g}-{k}", "beta_steady_deg": b, "drive": "wall", "lid_kg": 0.0,
-                          "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s, "steady_from_cycle": 10}
+                          "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s, "steady_from_cycle": 10,
+                          "wall_s": 1000.0}
                          for s, bs in slopes.items() for k, b in enumerate(bs)])
     per_cycle = {r: {"beta_deg": pd.Series(18.0, index=np.arange(20))} for r in runs["run_id"]}
     materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0), "setting": "base", "phi": 14.0, "phi_err": 0.5,
@@ -273,7 +274,10 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     # (p 0.069 against beta_cyclic, 0.42 against phi): each is open for one start of three
     assert [compare_to_theory(v, theory["beta_cyclic_deg"], 0.5).p_value < 0.05 for v in slopes.values()] \
         == [True, True, False]
-    assert "strong: not excluded: beta_cyclic for 1 of 3 starts, phi for 1 of 3 starts (more runs per start)" in close
+    assert "strong: not excluded: beta_cyclic for 1 of 3 starts, " in close and "; phi for 1 of 3 starts, " in close
+    # the runs that resolve the 30 deg start's 1.8 deg from beta_cyclic, at its spread and beta_cyclic's SD
+    gap = abs(np.mean(slopes[30.0]) - theory["beta_cyclic_deg"])
+    assert close_against_theory([slopes[30.0]], gap, 0.5, 1000.0) in close
     assert decided is False   # so question 1 is not settled, whatever the base says
     # every start far below both alternatives, 4 runs each: decided (none of them)
     low = runs.assign(beta_steady_deg=runs["beta_steady_deg"] - runs["initial_slope_deg"].map({0.0: 0, 23.0: 0, 30.0: 7}))

@@ -371,7 +371,7 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
         phi, phi_se = mat["phi"], mat["phi_err"]
         cyclic = not t["cyclic_reason"]
         beta_c, sd = (t["beta_cyclic_deg"], mat["beta_cyclic_sd"]) if cyclic else (float("nan"), float("nan"))
-        per_start, differ = [], {}
+        per_start, differ, gaps = [], {}, {}
         for slope, v in by_start.items():
             parts, p_values = [], {}
             if cyclic:
@@ -380,10 +380,12 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
                         " (untested: phi's interval reaches where no cyclic solution exists)" if len(v) > 1 else "")
                 parts.append(f"beta_cyclic {beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test)
                 differ.setdefault("beta_cyclic", []).append(p < 0.05 if np.isfinite(p) else None)
+                gaps.setdefault("beta_cyclic", []).append((v, float(v.mean() - beta_c), sd))
                 p_values["p_against_beta_cyclic"] = p
             p = compare_to_theory(v, phi, phi_se).p_value if len(v) > 1 and np.isfinite(phi_se) else float("nan")
             parts.append(f"phi {phi:.1f}" + (f" +/- {phi_se:.1f} (p = {p:.2g})" if np.isfinite(p) else ""))
             differ.setdefault("phi", []).append(p < 0.05 if np.isfinite(p) else None)
+            gaps.setdefault("phi", []).append((v, float(v.mean() - phi), phi_se))
             p_values["p_against_phi"] = p
             parts += _against_joint(v, mat.get("joint"))
             doc.number(f"regime[{mat['setting']}].beta_steady_deg.start_{slope:g}", v, "deg",
@@ -398,14 +400,15 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
         words.append(f"{mat['setting']} (phi {phi:.1f} deg): " + "; ".join(per_start) + agree
                      + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else ""))
         if len(by_start) > 1:
-            open_ = [f"{name} for {flags.count(False) + flags.count(None)} of {len(flags)} starts"
-                     for name, flags in differ.items() if not all(flags)]
+            core = float(_core_s(runs).median())
+            open_ = [f"{name} for {flags.count(False) + flags.count(None)} of {len(flags)} starts, "
+                     + _close_open_starts(gaps[name], flags, core) for name, flags in differ.items() if not all(flags)]
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
             holds = [name for name, flags in differ.items() if flags.count(False) == len(flags)]
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
             if open_ or few:
                 closes.append(f"{mat['setting']}: " + "; ".join(
-                    ([f"not excluded: {', '.join(open_)} (more runs per start)"] if open_ else [])
+                    ([f"not excluded: {'; '.join(open_)}"] if open_ else [])
                     + (["whether its starts reach one slope: fewer than 4 runs a start"] if few else [])))
             continue
         if not cyclic:
@@ -423,6 +426,13 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
     # one other regime with sloped starts is the question's second; the rest then need none
     return ("; the second friction regime" + ("" if sloped else ", flat starts only") + ": " + "; ".join(words),
             "; ".join(closes + ([] if sloped else unmeasured)), all(decided) if decided else None)
+
+
+def _close_open_starts(gaps, flags, core_s: float) -> str:
+    """The runs per start that would resolve an alternative's smallest difference still open:
+    `gaps` (values, mean - alternative, the alternative's SD) per start, `flags` whether each differs."""
+    open_ = [g for g, f in zip(gaps, flags) if not f]
+    return close_against_theory([v for v, _, _ in open_], min(abs(d) for _, d, _ in open_), open_[0][2], core_s)
 
 
 def _against_joint(values, joint: dict | None) -> list[str]:
