@@ -89,8 +89,9 @@ def _beta_cyclic_sd(phi, phi_w, phi_se, theory) -> float:
 def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibration_source: str = "",
               calibration_forces: dict | None = None) -> dict:
     """Per material: phi from the first cycle of its flat, free runs at the reference stroke
-    (mean, SE and the seeds' values; `runs`, and `starts` its free runs of every initial slope), phi_w the contact wall friction, Coulomb's prediction and
-    the uncertainty of beta_cyclic propagated from phi's. Where a material has seeds of a
+    (mean, SE and the seeds' values; `runs`, and `starts` its free runs of every initial slope),
+    phi_w the contact wall friction, Coulomb's prediction and the uncertainty of beta_cyclic
+    propagated from phi's. Where a material has seeds of a
     calibration of its own (`calibration_phi_deg[material]`, the base's also under None; read from
     `calibration_source`), they replace the runs' first cycles: more seeds of the same measurement,
     made apart from the runs. `joint` is the joint fit of phi and phi_w to the same seeds' forces

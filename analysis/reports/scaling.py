@@ -184,19 +184,18 @@ def _scaling_answers(doc: "Doc", sweep: pd.DataFrame, fits: dict, d_fit: dict, p
         pair = sweep[sweep["amplitude_m"].isin((lo, hi))]
         fit = power_law(pair["amplitude_m"], pair["speed"])
         span = f"{lo * 1e3:g} to {hi * 1e3:g} mm"
+        which = f"the local exponent of the speed between {lo * 1e3:g} and {hi * 1e3:g} mm: "
         bound = _creep_bound(lo, hi, creeping)
         if bound and np.isfinite(fit["exponent_err"]):
             local.append(f"{span} x0^{fit['exponent']:.2f} (SE {fit['exponent_err']:.2f}, {fit['points'] - 2} dof), "
                          f"{bound}: not tested against 1 and 2")
-            closes.append(f"the local exponent of the speed between {lo * 1e3:g} and {hi * 1e3:g} mm: a speed of "
-                          "the creeping stroke free of its creep (the roll's own circulation, or runs long enough "
-                          "for the creep to stop)")
+            closes.append(which + "a speed of the creeping stroke free of its creep (the roll's own circulation, or "
+                          "runs long enough for the creep to stop)")
             continue
         text, ok = _exponent_decision(fit, (1, 2))
         local.append(f"{span} x0^{text}" if not text.startswith("too few") else f"{span}: {text}")
         if not ok:
-            closes.append(f"the local exponent of the speed between {lo * 1e3:g} and {hi * 1e3:g} mm: "
-                          + close_exponent(pair["amplitude_m"], pair["speed"], core))
+            closes.append(which + close_exponent(pair["amplitude_m"], pair["speed"], core))
     if local:
         words.append("the speed's local exponents (a line through the runs of two neighbouring strokes): "
                      + ", ".join(local))

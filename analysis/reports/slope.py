@@ -371,26 +371,24 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
         phi, phi_se = mat["phi"], mat["phi_err"]
         cyclic = not t["cyclic_reason"]
         beta_c, sd = (t["beta_cyclic_deg"], mat["beta_cyclic_sd"]) if cyclic else (float("nan"), float("nan"))
-        per_start, differ, gaps = [], {}, {}
+        alternatives = ([("beta_cyclic", beta_c, sd)] if cyclic else []) + [("phi", phi, phi_se)]
+        per_start, tested = [], {name: [] for name, _, _ in alternatives}   # (values, mean - it, its SD, p)
         for slope, v in by_start.items():
-            parts, p_values = [], {}
-            if cyclic:
-                p = compare_to_theory(v, beta_c, sd).p_value if len(v) > 1 and np.isfinite(sd) else float("nan")
+            parts = []
+            for name, target, target_sd in alternatives:
+                p = (compare_to_theory(v, target, target_sd).p_value if len(v) > 1 and np.isfinite(target_sd)
+                     else float("nan"))
+                tested[name].append((v, float(v.mean() - target), target_sd, p))
                 test = (f" (p = {p:.2g})" if np.isfinite(p) else
-                        " (untested: phi's interval reaches where no cyclic solution exists)" if len(v) > 1 else "")
-                parts.append(f"beta_cyclic {beta_c:.1f}" + (f" +/- {sd:.1f}" if np.isfinite(sd) else "") + test)
-                differ.setdefault("beta_cyclic", []).append(p < 0.05 if np.isfinite(p) else None)
-                gaps.setdefault("beta_cyclic", []).append((v, float(v.mean() - beta_c), sd))
-                p_values["p_against_beta_cyclic"] = p
-            p = compare_to_theory(v, phi, phi_se).p_value if len(v) > 1 and np.isfinite(phi_se) else float("nan")
-            parts.append(f"phi {phi:.1f}" + (f" +/- {phi_se:.1f} (p = {p:.2g})" if np.isfinite(p) else ""))
-            differ.setdefault("phi", []).append(p < 0.05 if np.isfinite(p) else None)
-            gaps.setdefault("phi", []).append((v, float(v.mean() - phi), phi_se))
-            p_values["p_against_phi"] = p
+                        " (untested: phi's interval reaches where no cyclic solution exists)"
+                        if name == "beta_cyclic" and len(v) > 1 else "")
+                shown = np.isfinite(target_sd) if name == "beta_cyclic" else np.isfinite(p)  # phi's SD with its test
+                parts.append(f"{name} {target:.1f}" + (f" +/- {target_sd:.1f}" if shown else "") + test)
             parts += _against_joint(v, mat.get("joint"))
             doc.number(f"regime[{mat['setting']}].beta_steady_deg.start_{slope:g}", v, "deg",
                        beta_cyclic_deg=beta_c if cyclic else None, phi_deg=phi,
-                       **{k: (float(x) if np.isfinite(x) else None) for k, x in p_values.items()})
+                       **{f"p_against_{name}": (t[-1][3] if np.isfinite(t[-1][3]) else None)
+                          for name, t in tested.items()})
             per_start.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start {_pm(v)} deg"
                              + (" (no beta_cyclic at its mean phi)" if not cyclic else "")
                              + " against its " + (", its ".join(parts[:-1]) + " and its " if len(parts) > 1 else "")
@@ -401,10 +399,11 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
                      + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else ""))
         if len(by_start) > 1:
             core = float(_core_s(runs).median())
-            open_ = [f"{name} for {flags.count(False) + flags.count(None)} of {len(flags)} starts, "
-                     + _close_open_starts(gaps[name], flags, core) for name, flags in differ.items() if not all(flags)]
+            still = {name: [r for r in rows if not r[3] < 0.05] for name, rows in tested.items()}   # NaN p: open
+            open_ = [f"{name} for {len(rows)} of {len(tested[name])} starts, " + _close_open_starts(rows, core)
+                     for name, rows in still.items() if rows]
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
-            holds = [name for name, flags in differ.items() if flags.count(False) == len(flags)]
+            holds = [name for name, rows in tested.items() if all(r[3] >= 0.05 for r in rows)]
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
             if open_ or few:
                 closes.append(f"{mat['setting']}: " + "; ".join(
@@ -428,11 +427,10 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             "; ".join(closes + ([] if sloped else unmeasured)), all(decided) if decided else None)
 
 
-def _close_open_starts(gaps, flags, core_s: float) -> str:
-    """The runs per start that would resolve an alternative's smallest difference still open:
-    `gaps` (values, mean - alternative, the alternative's SD) per start, `flags` whether each differs."""
-    open_ = [g for g, f in zip(gaps, flags) if not f]
-    return close_against_theory([v for v, _, _ in open_], min(abs(d) for _, d, _ in open_), open_[0][2], core_s)
+def _close_open_starts(rows, core_s: float) -> str:
+    """The runs per start that would resolve an alternative's smallest difference still open, from
+    the starts not yet differing from it: `rows` of (values, mean - alternative, its SD, p)."""
+    return close_against_theory([v for v, _, _, _ in rows], min(abs(d) for _, d, _, _ in rows), rows[0][2], core_s)
 
 
 def _against_joint(values, joint: dict | None) -> list[str]:
