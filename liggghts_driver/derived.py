@@ -234,7 +234,7 @@ def derive(scene) -> Derived:
 
     s = d_max * LATTICE_SLACK
     surface_wall, t, sloped = initial_surface(g)
-    top_surface = surface_wall + max(0.0, sloped * t)
+    top_surface = initial_depth(g)
     fill_h = FILL_FACTOR * top_surface + 2 * s
     nx = int((g.length_m - s) // s)
     mean_area = mean_disk_area(gr)
@@ -342,6 +342,12 @@ def initial_surface(geometry) -> tuple[float, float, float]:
     return geometry.height_m - drop, t, sloped
 
 
+def initial_depth(geometry) -> float:
+    """The initial surface's greatest height (m): at the wall, or where its rise ends."""
+    h_wall, t, sloped = initial_surface(geometry)
+    return h_wall + max(0.0, sloped * t)
+
+
 def initial_area(geometry) -> float:
     """Area (m^2) under the initial surface of `initial_surface`, cut at the floor."""
     h_wall, t, sloped = initial_surface(geometry)
@@ -409,8 +415,7 @@ def largest_contact_force(scene) -> float:
     """
     g, gr, mat = scene.geometry, scene.grains, scene.material
     L = gr.length_m if gr.length_m is not None else gr.diameter_m
-    surface_wall, t, sloped = initial_surface(g)
-    depth = surface_wall + max(0.0, sloped * t)
+    depth = initial_depth(g)
     sigma_v = RANDOM_AREA_FRACTION * gr.density_kg_m3 * GRAVITY_M_S2 * depth
     if scene.lid is not None:
         sigma_v += scene.lid.mass_kg * GRAVITY_M_S2 / (g.length_m * L)

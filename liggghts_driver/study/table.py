@@ -21,8 +21,8 @@ NUMERIC_COLUMNS = ("wall_s", "particle_steps_per_s", "grains", "cycles_done", "e
 def summary_table(study: Study, root: str | Path = DEFAULT_ROOT):
     """One row per run, from the run folders' manifests: `run_id`, each override as a column
     (dotted key), status, reason, post-processing error, wall time, particle-steps/s, grains,
-    start and end, `refused` (why a later attempt did not start, e.g. it could not resume), `cycles_done` and `eta_s` (s; of running runs, from their screen output:
-    `running.run_progress`), `packing_reused`, `packing_key`, the overrides as JSON, and the run's
+    start and end, `refused` (why a later attempt did not start, e.g. it could not resume),
+    `cycles_done` and `eta_s` (s; of running runs, from their screen output: `running.run_progress`), `packing_reused`, `packing_key`, the overrides as JSON, and the run's
     `metrics` as `metrics.<name>` columns. A run with no folder here is `done` from its result
     file when that holds its finished scene (`results.is_recorded`: run on another machine), and
     `pending` otherwise."""
