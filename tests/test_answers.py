@@ -295,3 +295,44 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     assert "rough (phi 26.0 deg): flat start" in words and "rough: no sloped start measured" not in close
     del materials["strong"]
     assert "rough: no sloped start measured" in _second_regime(_doc(tmp_path), ctx)[1]
+
+
+def test_a_second_regime_whose_alternative_holds_at_every_start_asks_only_to_exclude_the_others(tmp_path):
+    from analysis.physics.coulomb import predict
+    from analysis.reports.answers import close_difference
+    from analysis.reports.slope import _second_regime
+
+    starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
+    theory = predict(26.0, 10.0)   # beta_cyclic 23.2
+
+    def regime(slopes):
+        runs = pd.DataFrame([{"run_id": f"s{s:g}-{k}", "beta_steady_deg": b, "drive": "wall", "lid_kg": 0.0,
+                              "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s,
+                              "steady_from_cycle": 10, "wall_s": 1000.0}
+                             for s, bs in slopes.items() for k, b in enumerate(bs)])
+        materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0)},
+                     "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
+                                "beta_cyclic_sd": 0.5, "runs": runs, "starts": runs}}
+        per_cycle = {r: {"beta_deg": pd.Series(18.0, index=np.arange(20))} for r in runs["run_id"]}
+        return _second_regime(_doc(tmp_path), Context(starts, starts, starts, starts, materials, per_cycle, {}))
+
+    # beta_cyclic not excluded at any start (p 0.28-0.50); phi excluded at the flat start only (p 0.042),
+    # open at the others (0.054, 0.24); the starts do not differ (ANOVA p 0.19)
+    slopes = {0.0: [22.0, 22.5, 23.0, 22.5], 23.0: [22.0, 23.0, 22.5, 23.5], 30.0: [22.0, 25.0, 23.0, 26.0]}
+    assert [compare_to_theory(v, 26.0, 1.0).p_value < 0.05 for v in slopes.values()] == [True, False, False]
+    _, close, decided = regime(slopes)
+    assert decided is False
+    # beta_cyclic's own gaps (0.04-0.7 deg) are not what is open; phi's smallest (2 deg, the 30 deg start) is
+    assert "not excluded: beta_cyclic for 3 of 3 starts, it holds at every start: the others to exclude; " \
+           "phi for 2 of 3 starts, no number of runs: the theory's own uncertainty (1) is too large to resolve 2;" \
+           in close
+    # phi's verdict depends on the start while the starts are not resolved apart: the flat and the 30 deg
+    # starts, 1.5 deg apart, with the runs that resolve them
+    assert ("whether its starts reach one slope (phi excluded for some starts only, the starts not resolved "
+            "apart): the flat and 30 deg starts 1.5 deg apart, "
+            + close_difference([slopes[0.0], slopes[30.0]], 1.5, 1000.0)) in close
+    # phi excluded at every start as well: beta_cyclic decides the regime, nothing left to close
+    near = {s: [22.3, 22.7, 22.5, 22.5] for s in slopes}   # 0.7 below beta_cyclic, 3.5 below phi
+    assert all(compare_to_theory(v, 26.0, 1.0).p_value < 0.05 for v in near.values())
+    _, close, decided = regime(near)
+    assert decided is True and close == ""

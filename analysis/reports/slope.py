@@ -353,7 +353,9 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
     regimes with sloped starts are decided as the base is, None where none has them); each start's
     slope and p-values go to the .json summary (`regime[setting].beta_steady_deg.start_S`). A
     regime is decided when every alternative is excluded for every start, or one holds for every
-    start (at least 4 runs a start, the starts not differing) and the others are excluded. A plane start
+    start (at least 4 runs a start, the starts not differing) and the others are excluded; until then
+    an alternative that holds at every start is not asked to be excluded, and one excluded for some
+    starts only asks whether the starts reach one slope (`_starts_apart`). A plane start
     of equal mass meets the wall at h0 - (L/2) tan(beta), so in a box of length L no plane start is
     steeper than atan(2 h0 / L); a start sloped over a stretch from the wall and level beyond
     (`geometry.initial_slope_length_m`) holds the same grains at a steeper slope."""
@@ -399,16 +401,23 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
                      + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else ""))
         if len(by_start) > 1:
             core = float(_core_s(runs).median())
-            still = {name: [r for r in rows if not r[3] < 0.05] for name, rows in tested.items()}   # NaN p: open
-            open_ = [f"{name} for {len(rows)} of {len(tested[name])} starts, " + _close_open_starts(rows, core)
-                     for name, rows in still.items() if rows]
-            few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
+            still = {name: open_rows for name, rows in tested.items()   # NaN p: open
+                     if (open_rows := [r for r in rows if not r[3] < 0.05])}
             holds = [name for name, rows in tested.items() if all(r[3] >= 0.05 for r in rows)]
+            # an alternative holding at every start while others are open is not to be excluded itself
+            sole = holds[0] if len(holds) == 1 and len(still) > 1 else None
+            open_ = [f"{name} for {len(rows)} of {len(tested[name])} starts, "
+                     + ("it holds at every start: the others to exclude" if name == sole
+                        else _close_open_starts(rows, core)) for name, rows in still.items()]
+            few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
-            if open_ or few:
-                closes.append(f"{mat['setting']}: " + "; ".join(
-                    ([f"not excluded: {'; '.join(open_)}"] if open_ else [])
-                    + (["whether its starts reach one slope: fewer than 4 runs a start"] if few else [])))
+            if decided[-1]:
+                continue
+            apart = ("whether its starts reach one slope: fewer than 4 runs a start" if few else
+                     _starts_apart(by_start, still, tested, core) if p_agree >= 0.05 else "")
+            parts = ([f"not excluded: {'; '.join(open_)}"] if open_ else []) + ([apart] if apart else [])
+            if parts:
+                closes.append(f"{mat['setting']}: " + "; ".join(parts))
             continue
         if not cyclic:
             continue
@@ -425,6 +434,21 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
     # one other regime with sloped starts is the question's second; the rest then need none
     return ("; the second friction regime" + ("" if sloped else ", flat starts only") + ": " + "; ".join(words),
             "; ".join(closes + ([] if sloped else unmeasured)), all(decided) if decided else None)
+
+
+def _starts_apart(by_start: dict, still: dict, tested: dict, core_s: float) -> str:
+    """Where an alternative is excluded for some starts and not for others while the starts do not
+    differ, whether they reach one slope decides it: the runs per start that resolve the two
+    farthest starts' difference at their pooled spread; "" where the starts' verdicts agree."""
+    split = [name for name, rows in still.items() if len(rows) < len(tested[name])]
+    if not split:
+        return ""
+    means = {s: float(v.mean()) for s, v in by_start.items()}
+    lo, hi = min(means, key=means.get), max(means, key=means.get)
+    label = {s: "flat" if s == 0 else f"{s:g} deg" for s in (lo, hi)}
+    return (f"whether its starts reach one slope ({' and '.join(split)} excluded for some starts only, the starts "
+            f"not resolved apart): the {label[lo]} and {label[hi]} starts {means[hi] - means[lo]:.2g} deg apart, "
+            + close_difference([by_start[lo], by_start[hi]], means[hi] - means[lo], core_s))
 
 
 def _close_open_starts(rows, core_s: float) -> str:
