@@ -262,6 +262,8 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     by_start = pd.Series([s.geometry.initial_slope_deg for s in strong]).value_counts().to_dict()
     assert by_start == {0.0: 4, 20.5: 4, 30.0: 4}
     assert predict(23.9, 10.0)["beta_cyclic_deg"] == pytest.approx(20.5, abs=0.1)   # phi rounded
+    # calibrated apart from its runs since (runs/campaign-calibration-strong.toml, seeds 11-40)
+    assert {material_of(s.to_dict()) for s in strong} <= calibrated
     flat_grains = derive(next(s for s in strong if s.geometry.initial_slope_deg == 0)).n_grains_estimate
     for s in (s for s in strong if s.geometry.initial_slope_deg):
         g = s.geometry
