@@ -211,9 +211,9 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
 
     study = load_study(study_file("campaign"))
     scenes = [r.scene for r in study.runs]
-    assert len(scenes) == 88 and all(s.bulldozer.until_steady for s in scenes)
+    assert len(scenes) == 94 and all(s.bulldozer.until_steady for s in scenes)
     assert all(s.bulldozer.steady_window_cycles >= 20 for s in scenes)  # 6 stopped rising slopes
-    assert [wedge_warning(s) for s in scenes] == [None] * 88
+    assert [wedge_warning(s) for s in scenes] == [None] * 94
     # more seeds where 4 left an answer open: 9 for each start at 20 mm, and for question 2's local
     # exponents 7 at 5 and 10 mm, 16 at 15 and 20 mm (the flat start)
     per_setting = pd.Series([(s.bulldozer.amplitude_m, s.geometry.initial_slope_deg) for s in scenes
@@ -256,11 +256,11 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     base_phi = {s.material.bulk_friction_deg for s in base_scenes}
     assert len(base_phi) == 1 and base_phi.pop() == pytest.approx(pooled["phi_from_ratio_deg"], abs=0.06)
     # the second friction regime's starts: flat, at its beta_cyclic (20.5 deg at phi 23.9, phi_w 10) and
-    # steeper, 4 seeds each, with the flat pile's grains, sloped over a stretch that holds the slope's window
+    # steeper (7, 7 and 4 seeds), with the flat pile's grains, sloped over a stretch that holds the slope's window
     from analysis.physics.coulomb import predict
     strong = [s for s in scenes if s.material.rolling_friction == 0.3]
     by_start = pd.Series([s.geometry.initial_slope_deg for s in strong]).value_counts().to_dict()
-    assert by_start == {0.0: 4, 20.5: 4, 30.0: 4}
+    assert by_start == {0.0: 7, 20.5: 7, 30.0: 4}
     assert predict(23.9, 10.0)["beta_cyclic_deg"] == pytest.approx(20.5, abs=0.1)   # phi rounded
     # calibrated apart from its runs since (runs/campaign-calibration-strong.toml, seeds 11-40)
     assert {material_of(s.to_dict()) for s in strong} <= calibrated
