@@ -312,6 +312,34 @@ def test_the_lid_comparison_recovers_a_prescribed_ratio_and_difference():
     assert np.isnan(bad.loc["speed", "p"]) and np.isfinite(bad.loc["beta_steady_deg", "p"])
 
 
+def test_the_lid_question_is_settled_by_the_flow_or_the_slope_not_by_another_observable(tmp_path):
+    from analysis.reports.context import Measured
+    from analysis.reports.document import Doc
+    from analysis.reports.lid import _lid_answer, lid_comparison
+
+    rng = np.random.default_rng(3)
+    n = 16
+
+    def ensemble(speed, slope, alpha):
+        return pd.DataFrame({"speed": speed * np.exp(rng.normal(0, 0.2, n)), "beta_steady_deg": rng.normal(slope, 0.5, n),
+                             "alpha_push_deg": rng.normal(alpha, 0.5, n)})
+
+    def answer(lid):
+        doc = Doc(Measured(pd.DataFrame({"x": [1]}), {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+        _lid_answer(doc, 0.003, lid_comparison(free, lid), 1000.0)
+        return doc.answers[0]
+
+    free = ensemble(1e-3, 9.0, 32.0)
+    # the push's failure angle 3 deg lower (resolved), the speed and the slope as without the lid
+    a = answer(ensemble(1e-3, 9.0, 29.0))
+    assert a.answer.startswith("changes failure angle of the push, not the flow's speed or the slope by a resolved "
+                               "amount (convection speed x ")
+    assert not a.settled and a.closes.startswith("the speed's ratio: to resolve ")
+    # the speed halved: settled, whatever else changes
+    a = answer(ensemble(0.5e-3, 9.0, 29.0))
+    assert a.settled and a.answer.startswith("changes convection speed, failure angle of the push (") and a.closes == ""
+
+
 def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(tmp_path):
     from liggghts_driver.flows.reproduce import calibration_phi
     from liggghts_driver.study import StudyError

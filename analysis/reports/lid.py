@@ -31,6 +31,7 @@ OBSERVABLES = {
     "D_xx": ("D_xx", "mm^2/cycle", 1e6),
     "peclet_flowing": ("Peclet number in the flow", "", 1.0),
 }
+QUESTION_OBSERVABLES = ("speed", "beta_steady_deg")   # what question 5 asks of: the flow and the slope
 # the lid's observables, each compared as a ratio (of a magnitude, through its log) or a difference
 LID_OBSERVABLES = (("speed", True), ("roll_flux", True), ("beta_steady_deg", False),
                    ("alpha_push_deg", False), ("alpha_pull_deg", False), ("P_max_rel_steady", True))
@@ -72,27 +73,30 @@ def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.
 
 
 def _lid_answer(doc: "Doc", kg: float, table: pd.DataFrame, core_s_per_run: float) -> None:
-    """Question 5's row of the answers for one lid mass: settled where an observable of the table
-    changes with the lid over all its tests (Holm p < 0.05); otherwise the runs per ensemble that
-    would resolve the convection speed's ratio these runs show."""
+    """Question 5's row of the answers for one lid mass: settled where what the question asks of,
+    the convection speed or the steady slope, changes with the lid over all the table's tests (Holm
+    p < 0.05); another observable that changes is named but does not settle it. Otherwise the runs
+    per ensemble that would resolve the convection speed's ratio these runs show."""
     tested = table[table["p"].notna()]
     if tested.empty:
         return
     changed = tested[tested["p_holm"] < 0.05]
+    asked = changed[changed["column"].isin(QUESTION_OBSERVABLES)]
     words = "; ".join(f"{r.observable} {'x %.2f (%.2f to %.2f)' % (r.effect, r.low, r.high) if r.as_ratio else '%+.2g (%.2g to %.2g)' % (r.effect, r.low, r.high)}"
-                      for r in tested.itertuples() if r.column in ("speed", "beta_steady_deg"))
+                      for r in tested.itertuples() if r.column in QUESTION_OBSERVABLES)
     closes = ""
     speed = tested[tested["column"] == "speed"]
-    if changed.empty and len(speed):
+    if asked.empty and len(speed):
         r = speed.iloc[0]
         closes = "the speed's ratio: " + close_difference([np.log(r["free"]), np.log(r["lid"])], float(np.log(r["effect"])),
                                                           core_s_per_run)
     doc.answer(Answer(f"5. The lid ({kg * 1e3:g} g): does it slow the flow and flatten the slope?",
                       (f"changes {', '.join(changed['observable'])}" if len(changed) else "no change resolved")
-                      + f" ({words}, 95%)",
+                      + (", not the flow's speed or the slope by a resolved amount" if len(changed) and asked.empty
+                         else "") + f" ({words}, 95%)",
                       f"Welch's t per observable, Holm over the table's {len(tested)} tests; n = "
                       f"{len(speed.iloc[0]['lid']) if len(speed) else '?'} with the lid, "
-                      f"{len(speed.iloc[0]['free']) if len(speed) else '?'} free", not changed.empty, closes))
+                      f"{len(speed.iloc[0]['free']) if len(speed) else '?'} free", not asked.empty, closes))
 
 
 def lid_section(doc: "Doc", ctx: Context) -> None:
