@@ -41,8 +41,11 @@ from .runfolder import (
 
 KEPT = 2  # checkpoints kept in a run folder
 EVERY_CYCLES = 5  # default numerics.checkpoint_every_cycles (its cost: docs/benchmarks.md)
+# scene keys that say where a run stops, not how its grains move
+RUN_LENGTH_KEYS = (("bulldozer", "cycles"), ("bulldozer", "until_steady"), ("bulldozer", "min_cycles"),
+                   ("bulldozer", "steady_window_cycles"), ("bulldozer", "steady_check_cycles"))
 # scene keys that may differ between the run that wrote a checkpoint and the one that goes on from it
-FREE_KEYS = (("numerics", "np"), ("numerics", "checkpoint_every_cycles"), ("bulldozer", "cycles"))
+FREE_KEYS = (("numerics", "np"), ("numerics", "checkpoint_every_cycles")) + RUN_LENGTH_KEYS
 _CHECKPOINT_RE = re.compile(r"^checkpoint\.(\d+)\.restart$")
 
 
@@ -84,11 +87,24 @@ def kept(directory: Path) -> list[int]:
     return sorted(steps)
 
 
-def _comparable(scene_dict: dict) -> dict:
+def _comparable(scene_dict: dict, keys=FREE_KEYS) -> dict:
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in scene_dict.items()}
-    for table, key in FREE_KEYS:
+    for table, key in keys:
         out.get(table, {}).pop(key, None)
     return out
+
+
+def same_but_length(stated_a: dict, stated_b: dict) -> bool:
+    """Whether two stated scenes differ at most in where their runs stop (`RUN_LENGTH_KEYS`)."""
+    return _comparable(stated_a, RUN_LENGTH_KEYS) == _comparable(stated_b, RUN_LENGTH_KEYS)
+
+
+def stopped_as_asked(steady: dict | None, bulldozer) -> bool:
+    """Whether a run folder's `until_steady` record is a stop this until-steady scene asks for: it
+    stopped (steady, or at the bound) with the scene's upper bound and its `min_cycles`."""
+    steady = steady or {}
+    return bool(bulldozer.until_steady and steady.get("stopped") and steady.get("max_cycles") == bulldozer.cycles
+                and steady.get("min_cycles") == bulldozer.min_cycles)
 
 
 def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool = False) -> Plan:

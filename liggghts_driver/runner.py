@@ -76,6 +76,13 @@ def same_scene(manifest: dict, scene) -> bool:
     return manifest.get("scene_sha256") == scene_hash(scene) or stated_of(manifest.get("scene")) == scene.stated()
 
 
+def done_for(manifest: dict | None, scene) -> bool:
+    """Whether a run folder's manifest is a finished run of this scene: the same scene, or, until
+    steady, a stop the scene asks for (its cycles those run)."""
+    return bool(manifest) and manifest.get("status") == "done" and (
+        checkpoints.stopped_as_asked(manifest.get("until_steady"), scene.bulldozer) or same_scene(manifest, scene))
+
+
 def packing_key(scene) -> str:
     """Hash of what the filled and settled pile depends on: runs with the same key can share it."""
     d = scene.stated()

@@ -151,6 +151,10 @@ class Bulldozer:
     steady_check_cycles: int | None = spec(_rule(lambda v: 1 <= v <= 10000, "must be an integer within [1, 10000]"),
                                            None, doc="until_steady: cycles between two checks; default "
                                                      "[numerics] checkpoint_every_cycles")
+    min_cycles: int | None = spec(_rule(lambda v: 1 <= v <= 100000, "must be an integer within [1, 100000]"),
+                                  None, doc="until_steady: no check before this many cycles, so that a steady window "
+                                            "can be asked to lie beyond a slow transient (a finished run of the scene "
+                                            "without it is extended); default none")
 
 
 @dataclass(frozen=True)
@@ -513,7 +517,7 @@ STEADY_WINDOW_CYCLES = 6  # default bulldozer.steady_window_cycles
 def _steady_problems(b: Bulldozer) -> list[tuple[str, object, str]]:
     problems = []
     if not b.until_steady:
-        for key in ("steady_window_cycles", "steady_check_cycles"):
+        for key in ("steady_window_cycles", "steady_check_cycles", "min_cycles"):
             if getattr(b, key) is not None:
                 problems.append((f"[bulldozer] {key}", getattr(b, key), "applies with until_steady = true only"))
         return problems
@@ -521,6 +525,8 @@ def _steady_problems(b: Bulldozer) -> list[tuple[str, object, str]]:
     if b.cycles <= window:
         problems.append(("[bulldozer] cycles", b.cycles, f"must exceed steady_window_cycles ({window}) with "
                          "until_steady: the series must reach the window before it can be steady over it"))
+    if b.min_cycles is not None and b.min_cycles > b.cycles:
+        problems.append(("[bulldozer] min_cycles", b.min_cycles, f"must not exceed cycles ({b.cycles}), the upper bound"))
     return problems
 
 
@@ -678,8 +684,8 @@ def scene_reference() -> str:
             f"- every stage at most {INT32_MAX} steps (LIGGGHTS' `run N` is a 32-bit int), and so every",
             "  output interval (thermo, dumps, the force series);",
             "- `output.contacts` not with cylinders;",
-            "- `steady_window_cycles` and `steady_check_cycles` only with `until_steady = true`, and then",
-            "  `cycles` (the upper bound) above the window.", ""]
+            "- `steady_window_cycles`, `steady_check_cycles` and `min_cycles` only with `until_steady = true`, and",
+            "  then `cycles` (the upper bound) above the window and not below `min_cycles`.", ""]
     return "\n".join(out)
 
 

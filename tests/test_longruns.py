@@ -385,6 +385,21 @@ def test_until_steady_keys_are_checked(tiny_dict):
         scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.steady_window_cycles": 5}))
     with pytest.raises(SceneError, match="must exceed steady_window_cycles"):
         scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.until_steady": True, "bulldozer.cycles": 6}))
+    with pytest.raises(SceneError, match=r"\[bulldozer\] min_cycles.*applies with until_steady = true only"):
+        scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.min_cycles": 5}))
+    with pytest.raises(SceneError, match=r"\[bulldozer\] min_cycles.*12.*must not exceed cycles \(10\)"):
+        scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.until_steady": True, "bulldozer.cycles": 10,
+                                                    "bulldozer.min_cycles": 12}))
+
+
+def test_the_first_steady_check_waits_for_min_cycles(tiny_dict):
+    from liggghts_driver.flows.steady import _legs
+
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.until_steady": True, "bulldozer.cycles": 30,
+                                                        "bulldozer.steady_check_cycles": 5}))
+    assert _legs(scene, 0) == [7, 12, 17, 22, 27, 30]          # a window of 6 and one more, then every 5
+    later = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, min_cycles=21))
+    assert _legs(later, 0) == [21, 26, 30] and _legs(later, 7) == [21, 26, 30]
 
 
 STEADY_CASES = {  # both with the tiny pile's seed: the wall barely moves the grains, or it reshapes the pile
@@ -490,6 +505,37 @@ def test_a_study_runs_an_until_steady_scene_until_steady_and_then_skips_it(tiny_
     assert m["scene"]["bulldozer"]["cycles"] == 7 and "metrics" not in m
     again = run_study(study, tmp_path / "runs", progress=False, runner=run_as_asked)
     assert again.ran == () and again.skipped == (study.runs[0].id,)
+
+
+@pytest.mark.liggghts
+def test_a_study_asking_a_stopped_run_for_a_later_window_extends_its_folder(tiny_dict, tmp_path):
+    from liggghts_driver.flows.steady import run_as_asked
+    from liggghts_driver.study import load_study, run_study, update_records
+    from tests.test_study import write_scene, write_study
+
+    write_scene(tmp_path / "tiny.toml", apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.0005}))
+    grid = {"bulldozer.cycles": [12], "bulldozer.until_steady": [True], "bulldozer.steady_check_cycles": [4]}
+    root = tmp_path / "runs"
+    study = load_study(write_study(tmp_path / "s.toml", cluster={"workers": 1}, grid=grid))
+    run_study(study, root, progress=False, runner=run_as_asked)
+    update_records(study, root)
+    first = study.directory(root) / study.runs[0].id
+    assert read_manifest(first)["scene"]["bulldozer"]["cycles"] == 7      # steady at its first check
+    longer = load_study(write_study(tmp_path / "s.toml", cluster={"workers": 1},
+                                    grid={**grid, "bulldozer.cycles": [11], "bulldozer.min_cycles": [11]}))
+    run = longer.directory(root) / longer.runs[0].id
+    assert run != first
+    update_records(longer, root)      # the folder is taken for the longer run, but not recorded as it
+    assert run.is_dir() and not first.exists() and not (root / "results" / longer.name / f"{run.name}.json").exists()
+    result = run_study(longer, root, progress=False, runner=run_as_asked)
+    m = read_manifest(run)
+    assert result.ran == (longer.runs[0].id,)
+    assert m["extended_from_cycle"] == 7 and m["scene"]["bulldozer"]["cycles"] == 11
+    assert [c["cycles"] for c in m["until_steady"]["checks"]] == [7, 11] and m["until_steady"]["min_cycles"] == 11
+    assert len(list(iter_frames(run / "strobe.dump"))) == 2 * 11 + 1
+    update_records(longer, root)      # its record supersedes the shorter run's
+    assert sorted(p.stem for p in (root / "results" / longer.name).glob("*.json")) == [run.name]
+    assert run_study(longer, root, progress=False, runner=run_as_asked).ran == ()
 
 
 def test_a_binary_dump_left_in_two_parts_is_joined_in_order(tmp_path, tiny_dict):

@@ -60,7 +60,7 @@ def _legs(scene, done: int) -> list[int]:
     b = scene.bulldozer
     every = b.steady_check_cycles or checkpoints.every_cycles(scene)
     window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
-    first = max(every, window + 1)
+    first = max(every, window + 1, b.min_cycles or 0)
     ends = list(range(first, b.cycles, every)) + [b.cycles]
     return [c for c in ends if c > done]
 
@@ -82,8 +82,7 @@ def run_until_steady(scene, directory: str | Path, *, force: bool = False, from_
     window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
     old = None if (force or from_scratch) else read_manifest(directory)
     record = (old or {}).get("until_steady") or {}
-    if old and record and old.get("status") == "done" and record.get("stopped") and \
-            record.get("max_cycles") == b.cycles:
+    if old and record and old.get("status") == "done" and checkpoints.stopped_as_asked(record, b):
         return old if after is None or "metrics" in old else run_scene(with_cycles(scene, old["scene"]["bulldozer"]["cycles"]),
                                                                        directory, progress=progress, after=after,
                                                                        **run_options)
@@ -104,7 +103,7 @@ def run_until_steady(scene, directory: str | Path, *, force: bool = False, from_
         steady = all(v["steady"] for v in verdict.values())
         checks.append({"cycles": end, "steady": steady, **verdict})
         stopped = "steady" if steady else ("upper bound" if end >= b.cycles else None)
-        manifest["until_steady"] = {"max_cycles": b.cycles, "window_cycles": window, "band_sd": BAND_SD,
+        manifest["until_steady"] = {"max_cycles": b.cycles, "min_cycles": b.min_cycles, "window_cycles": window, "band_sd": BAND_SD,
                                     "slope_tolerance_deg": SLOPE_TOLERANCE_DEG, "force_tolerance_rel": FORCE_TOLERANCE_REL,
                                     "checks": checks, "steady": steady, "stopped": stopped,
                                     "window": verdict.get("slope_deg", {}).get("window") if steady else None}

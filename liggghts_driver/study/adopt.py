@@ -4,16 +4,22 @@ A run id is a readable prefix of the overrides and a hash of the scene. Versions
 `Scene.stated` hashed every field, defaults included, so each new scene option renamed every run.
 `adopt_earlier_ids` finds, for each run of a study without a folder (or a result file) of its own
 id, one of the same prefix whose recorded scene states the same as the run's, and renames it to
-the run's id, recording the new hash: nothing finished is lost or run again.
+the run's id, recording the new hash: nothing finished is lost or run again. A finished folder
+whose scene differs from the run's only in where it stops (`checkpoints.RUN_LENGTH_KEYS`: a study
+that asks one of its settings for more cycles, or for a later steady window) is renamed too, its
+manifest unchanged, so that the run extends it from its last checkpoint rather than starting
+again; its result file stays until the extended run's own supersedes it (`drop_superseded`).
 """
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
+from ..checkpoints import same_but_length
 from ..runfolder import hdf5_path, is_locked, read_manifest, write_manifest, write_text_atomic
 from ..runner import same_scene, scene_hash
-from .results import read_record, record_path, record_text, results_dir
+from ..scene import stated_of
+from .results import is_extendable, read_record, record_path, record_text, results_dir
 from .spec import DEFAULT_ROOT, Study
 
 
@@ -41,19 +47,21 @@ def adopt_earlier_ids(study: Study, root: str | Path = DEFAULT_ROOT) -> list[tup
     study_dir = study.directory(root)
     rdir = results_dir(study, root)
     ids = {r.id for r in study.runs}
+    orphans = {o: read_manifest(o) for o in (sorted(study_dir.iterdir()) if study_dir.is_dir() else [])
+               if o.is_dir() and o.name not in ids and not is_locked(o)}   # a live run keeps its folder
     for run in study.runs:
         digest = scene_hash(run.scene)
         folder = study_dir / run.id
-        if study_dir.is_dir() and not folder.exists():
-            for other in sorted(study_dir.glob(_prefix(run.id) + "*")):
-                if not other.is_dir() or other.name in ids or is_locked(other):  # a live run keeps its folder
-                    continue
-                m = read_manifest(other)
-                if m and same_scene(m, run.scene):
-                    os.rename(other, folder)
-                    write_manifest(folder, {**m, "scene_sha256": digest, **_renamed_hdf5(folder, other.name, m)})
-                    renamed.append((other.name, run.id))
-                    break
+        if not folder.exists():
+            same = [o for o, m in orphans.items() if o.name.startswith(_prefix(run.id)) and m and same_scene(m, run.scene)]
+            # an extended run's id may have another prefix: its overrides name where it stops
+            longer = [] if same else [o for o, m in orphans.items() if is_extendable(m, run.scene)]
+            for other in (same or longer)[:1]:
+                m = orphans.pop(other)
+                os.rename(other, folder)
+                write_manifest(folder, {**m, **({"scene_sha256": digest} if same else {}),
+                                        **_renamed_hdf5(folder, other.name, m)})
+                renamed.append((other.name, run.id))
         target = record_path(study, run.id, root)
         if rdir.is_dir() and not target.exists():
             for other in sorted(rdir.glob(_prefix(run.id) + "*.json")):
@@ -65,3 +73,17 @@ def adopt_earlier_ids(study: Study, root: str | Path = DEFAULT_ROOT) -> list[tup
                     renamed.append((other.name, target.name))
                     break
     return renamed
+
+
+def drop_superseded(study: Study, run, root: str | Path = DEFAULT_ROOT) -> list[Path]:
+    """Remove the result files that the run's own record supersedes: of no run of the study, for
+    the same scene but for where it stops (the run it extended)."""
+    ids = {r.id for r in study.runs}
+    dropped = []
+    for other in sorted(results_dir(study, root).glob("*.json")):
+        rec = read_record(other)
+        stated = stated_of((rec or {}).get("scene"))
+        if other.stem not in ids and stated is not None and same_but_length(stated, run.scene.stated()):
+            other.unlink()
+            dropped.append(other)
+    return dropped

@@ -13,7 +13,8 @@ import math
 from pathlib import Path
 
 from ..runfolder import read_manifest, write_text_atomic
-from ..runner import same_scene
+from ..checkpoints import same_but_length, stopped_as_asked
+from ..runner import done_for, same_scene
 from ..scene import stated_of
 from .spec import DEFAULT_ROOT, Study
 
@@ -59,8 +60,7 @@ def is_recorded(run, record: dict | None) -> bool:
     if not b.until_steady or not isinstance(cycles, int):
         return False
     steady = record.get("until_steady")
-    stopped = (bool(steady.get("stopped")) and steady.get("max_cycles") == b.cycles) if steady is not None \
-        else cycles < b.cycles
+    stopped = stopped_as_asked(steady, b) if steady is not None else cycles < b.cycles
     stated = stated_of(record.get("scene"))
     if not stopped or stated is None:
         return False
@@ -68,6 +68,18 @@ def is_recorded(run, record: dict | None) -> bool:
     for d in (stated, wanted):
         d.get("bulldozer", {}).pop("cycles", None)
     return stated == wanted
+
+
+def is_extendable(manifest: dict | None, scene) -> bool:
+    """Whether a run folder's manifest is a finished run of `scene` but for where it stops
+    (`checkpoints.RUN_LENGTH_KEYS`), of fewer cycles than `scene` allows and not a stop it asks for:
+    a run `scene` goes on from rather than one it stands for."""
+    m = manifest or {}
+    stated = stated_of(m.get("scene"))
+    cycles = ((m.get("scene") or {}).get("bulldozer") or {}).get("cycles")
+    return (m.get("status") == "done" and stated is not None and isinstance(cycles, int)
+            and cycles <= scene.bulldozer.cycles and same_but_length(stated, scene.stated())
+            and not done_for(m, scene))
 
 
 def make_record(study: Study, run, manifest: dict) -> dict:
@@ -123,8 +135,8 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
     for run in study.runs if runs is None else runs:
         folder = study.directory(root) / run.id
         manifest = read_manifest(folder)
-        if not manifest or manifest.get("status") != "done":
-            continue
+        if not manifest or manifest.get("status") != "done" or is_extendable(manifest, run.scene):
+            continue    # unfinished, or a shorter run this one is to extend
         path = record_path(study, run.id, root)
         old = read_record(path)
         measured = old.get("measured") if old else None
@@ -138,6 +150,9 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(path, record_text(rec))
         written.append(path)
+        from .adopt import drop_superseded
+
+        drop_superseded(study, run, root)
     return written
 
 

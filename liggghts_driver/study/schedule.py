@@ -15,7 +15,7 @@ from typing import Any
 from .. import checkpoints
 from ..derived import derive
 from ..runfolder import SETTLED_FILE, read_manifest
-from ..runner import same_scene
+from ..runner import done_for
 from .cluster import machine_cores, open_client
 from .spec import DEFAULT_ROOT, Study, StudyInterrupted, StudyRun
 from .adopt import adopt_earlier_ids
@@ -43,12 +43,7 @@ def _is_done(run: StudyRun, directory: Path, after) -> bool:
     """As `run_scene` sees it: done for this scene (or, until steady, stopped for it), and
     post-processed when there is post-processing."""
     m = read_manifest(directory)
-    if not m or m.get("status") != "done" or (after is not None and "metrics" not in m):
-        return False
-    steady = m.get("until_steady") or {}
-    if run.scene.bulldozer.until_steady and steady.get("stopped") and steady.get("max_cycles") == run.scene.bulldozer.cycles:
-        return True
-    return same_scene(m, run.scene)
+    return done_for(m, run.scene) and (after is None or "metrics" in m)
 
 
 def _packing_sources(study: Study, study_dir: Path) -> dict[str, Path]:
