@@ -186,7 +186,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
     strong = pd.DataFrame({"run_id": ["s1", "s2", "s3"], "beta_steady_deg": [18.0, 19.0, 17.0], "drive": "wall",
                            "lid_kg": 0.0, "h0_nominal_m": 0.1, "length_m": 0.44, "steady_from_cycle": 10,
-                           "initial_slope_deg": 0.0})
+                           "n_cycles": 20, "initial_slope_deg": 0.0})
     per_cycle = {r: {"beta_deg": pd.Series(17.0 + 0.1 * np.arange(20), index=np.arange(20))} for r in strong["run_id"]}
     theory = predict(26.0, 10.0)
     materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0)},
@@ -196,7 +196,7 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     words, close, decided = _second_regime(_doc(tmp_path), ctx)
     assert decided is None   # no sloped start in another regime: the base alone decides
     p = stats.ttest_1samp([18.0, 19.0, 17.0], theory["beta_cyclic_deg"]).pvalue  # with a theory SD of 0.5: larger
-    assert f"strong (phi 26.0 deg): flat start 18 +/- 2.5 (n = 3) deg against its beta_cyclic " \
+    assert f"strong (phi 26.0 deg): flat start 18 +/- 2.5 (n = 3) deg over cycles 10-20 against its beta_cyclic " \
            f"{theory['beta_cyclic_deg']:.1f} +/- 0.5 (p = " in words
     assert float(words.split("p = ")[1].split(")")[0]) > p
     assert ", drifting 0.1 +/- 0 (n = 3) deg/cycle" in words   # the prescribed 0.1 deg a cycle over the window
@@ -215,7 +215,8 @@ def test_a_second_regime_with_flat_starts_only_is_tested_against_its_own_beta_cy
     assert materials["edge"]["theory"]["cyclic_reason"]
     words, close, _ = _second_regime(_doc(tmp_path), ctx)
     p_joint = 2 * stats.t.sf(0.0 / np.hypot(np.std([30.0, 33.0, 36.0], ddof=1) / np.sqrt(3), 4.0), 2)
-    assert ("edge (phi 25.0 deg): flat start 33 +/- 7.5 (n = 3) deg (no beta_cyclic at its mean phi) against its phi "
+    assert ("edge (phi 25.0 deg): flat start 33 +/- 7.5 (n = 3) deg over cycles 10-20 (no beta_cyclic at its mean phi) "
+            "against its phi "
             "25.0 +/- 1.2 (p = ") in words
     assert f" and its joint-fit phi 33.0 +/- 4.0 (n = 6; p = {p_joint:.2g}), drifting" in words and p_joint == 1.0
     assert "edge:" not in close and close.count("its box") == 1
@@ -250,9 +251,12 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     slopes = {0.0: [18.0, 19.0, 17.0, 18.0], 23.0: [18.5, 17.5, 18.0, 19.0], 30.0: [24.0, 25.0, 26.0, 25.0]}
     runs = pd.DataFrame([{"run_id": f"s{s:g}-{k}", "beta_steady_deg": b, "drive": "wall", "lid_kg": 0.0,
                           "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s, "steady_from_cycle": 10,
-                          "wall_s": 1000.0}
+                          "n_cycles": 20, "wall_s": 1000.0}
                          for s, bs in slopes.items() for k, b in enumerate(bs)])
-    per_cycle = {r: {"beta_deg": pd.Series(18.0, index=np.arange(20))} for r in runs["run_id"]}
+    # each run's slope a line over its window: the flat start climbing 0.1 deg a cycle, the 30 deg one level
+    drift = {"s0-0": 0.10, "s0-1": 0.12, "s0-2": 0.08, "s0-3": 0.10, "s30-0": -0.02, "s30-1": 0.0, "s30-2": 0.02}
+    per_cycle = {r: {"beta_deg": pd.Series(18.0 + drift.get(r, 0.0) * np.arange(20), index=np.arange(20))}
+                 for r in runs["run_id"]}
     materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0), "setting": "base", "phi": 14.0, "phi_err": 0.5,
                           "beta_cyclic_sd": 0.3, "starts": starts, "runs": starts},
                  "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
@@ -265,7 +269,7 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     assert steep["values"] == slopes[30.0] and steep["p_against_beta_cyclic"] == pytest.approx(
         compare_to_theory(slopes[30.0], theory["beta_cyclic_deg"], 0.5).p_value)
     p = compare_to_theory(slopes[30.0], theory["beta_cyclic_deg"], 0.5).p_value
-    assert f"; 30 deg start 25 +/- 1.3 (n = 4) deg against its beta_cyclic {theory['beta_cyclic_deg']:.1f} +/- 0.5 " \
+    assert f"; 30 deg start 25 +/- 1.3 (n = 4) deg over cycles 10-20 against its beta_cyclic {theory['beta_cyclic_deg']:.1f} +/- 0.5 " \
            f"(p = {p:.2g})" in words
     anova = stats.f_oneway(*slopes.values())
     assert (f"; the starts differ from one another (one-way ANOVA over 3 starts, 12 runs: F = {anova.statistic:.2f}, "
@@ -274,11 +278,26 @@ def test_a_second_regime_with_sloped_starts_is_tested_start_by_start_and_across_
     # (p 0.069 against beta_cyclic, 0.42 against phi): each is open for one start of three
     assert [compare_to_theory(v, theory["beta_cyclic_deg"], 0.5).p_value < 0.05 for v in slopes.values()] \
         == [True, True, False]
-    assert "strong: not excluded: beta_cyclic for 1 of 3 starts, " in close and "; phi for 1 of 3 starts, " in close
-    # the runs that resolve the 30 deg start's 1.8 deg from beta_cyclic, at its spread and beta_cyclic's SD
-    gap = abs(np.mean(slopes[30.0]) - theory["beta_cyclic_deg"])
-    assert close_against_theory([slopes[30.0]], gap, 0.5, 1000.0) in close
+    assert "strong: not excluded: beta_cyclic for 1 of 3 starts; phi for 1 of 3 starts; " in close
+    # the starts differ, so the slope depends on its start within its cycles: what is open is whether the
+    # flat start (18) reaches the 30 deg one (25), the gap closing at 0.1 - 0 deg a cycle
+    test = stats.ttest_ind([0.10, 0.12, 0.08, 0.10], [-0.02, 0.0, 0.02, 0.0], equal_var=False)
+    ci = test.confidence_interval(0.95)
+    label = (f"the gap closes at 0.1 deg/cycle ({ci.low:.2g} to {ci.high:.2g}, Welch's t on the two starts' drifts "
+             "over their windows, n = 4/4)")
+    assert ci.low > 0 and f"the flat start 7 deg below the 30 deg start, and closing: {label}" in words
+    assert (f"whether the flat start reaches the 30 deg start's slope: {label}, so the 7 deg in about 70 more cycles; "
+            "runs that long (`bulldozer.min_cycles`) decide it") in close
+    assert "flat start 18 +/- 1.3 (n = 4) deg over cycles 10-20 against" in words
     assert decided is False   # so question 1 is not settled, whatever the base says
+    # the flat start level as well: no closing resolved, and its upper bound gives the fewest cycles
+    drift.update({"s0-0": 0.01, "s0-1": -0.01, "s0-2": 0.02, "s0-3": -0.02})
+    per_cycle.update({r: {"beta_deg": pd.Series(18.0 + drift.get(r, 0.0) * np.arange(20), index=np.arange(20))}
+                      for r in runs["run_id"]})
+    words, close, _ = _second_regime(_doc(tmp_path), ctx)
+    high = stats.ttest_ind([0.01, -0.01, 0.02, -0.02], [-0.02, 0.0, 0.02, 0.0], equal_var=False).confidence_interval().high
+    assert "7 deg below the 30 deg start, with no closing resolved: the gap closes at 0 deg/cycle" in words
+    assert f"at its upper bound the 7 deg need at least {7 / high:.0f} more cycles" in close
     # every start far below both alternatives, 4 runs each: decided (none of them)
     low = runs.assign(beta_steady_deg=runs["beta_steady_deg"] - runs["initial_slope_deg"].map({0.0: 0, 23.0: 0, 30.0: 7}))
     materials["strong"] = {**materials["strong"], "starts": low}
@@ -308,7 +327,7 @@ def test_a_second_regime_whose_alternative_holds_at_every_start_asks_only_to_exc
     def regime(slopes):
         runs = pd.DataFrame([{"run_id": f"s{s:g}-{k}", "beta_steady_deg": b, "drive": "wall", "lid_kg": 0.0,
                               "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s,
-                              "steady_from_cycle": 10, "wall_s": 1000.0}
+                              "steady_from_cycle": 10, "n_cycles": 20, "wall_s": 1000.0}
                              for s, bs in slopes.items() for k, b in enumerate(bs)])
         materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0)},
                      "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,

@@ -51,7 +51,7 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
     phi, phi_se = ctx.base["phi"], ctx.base["phi_err"]
     for slope, g in starts.groupby("initial_slope_deg"):
         v = g["beta_steady_deg"].dropna()
-        parts.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start: {_pm(v)} deg "
+        parts.append(f"{_start_label(slope)} start: {_pm(v)} deg "
                      f"({_against(v, beta_c, sd)})")
         for name, target, target_sd in ((f"beta_cyclic ({beta_c:.1f} deg)", beta_c, sd),
                                         (f"phi ({phi:.1f} deg)", phi, phi_se)):
@@ -73,7 +73,7 @@ def slope_section(doc: "Doc", ctx: Context) -> None:
     repose = []
     for slope, g in starts.groupby("initial_slope_deg"):
         v = g["beta_steady_deg"].dropna()
-        repose.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start {_against(v, phi, phi_se)}")
+        repose.append(f"{_start_label(slope)} start {_against(v, phi, phi_se)}")
         if len(v) > 1 and np.isfinite(phi_se):
             c = compare_to_theory(v, phi, phi_se)
             doc.number(f"base.beta_steady_minus_phi_deg.start_{slope:g}", value=c.difference, sd=c.combined_sd,
@@ -203,7 +203,7 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list
     parts = []
     for slope, g in starts.groupby("initial_slope_deg"):
         b = g["beta_steady_deg"].dropna()
-        label = "flat" if slope == 0 else f"{slope:g} deg"
+        label = _start_label(slope)
         name = f"the vibrated repose angle at the wall's x(t) ({v.mean():.1f} deg)"
         if len(b) < 2 or len(v) < 2:
             parts.append(f"{label} start {b.mean() - v.mean():+.1f} deg (n = {len(b)} and {len(v)}: not settled)")
@@ -265,7 +265,7 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
             how = close_against_theory(groups, delta, float(g["theory_sd"].iloc[0]), core)
         closes.append(f"{name}: {how}")
     agree, p_agree = _starts_agree(starts)
-    mean = "; ".join(f"{'flat' if s == 0 else f'{s:g} deg'} start {_pm(g['beta_steady_deg'])} deg"
+    mean = "; ".join(f"{_start_label(s)} start {_pm(g['beta_steady_deg'])} deg"
                      for s, g in starts.groupby("initial_slope_deg")) + agree
     n_alt = table["alternative"].nunique()
     settled = (len(holds) == 1 and len(fails) == n_alt - 1) or len(fails) == n_alt
@@ -319,7 +319,7 @@ def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Seri
         shaken = _at_the_walls_motion(ctx.repose, starts)["beta_steady_deg"].dropna()
         if len(shaken) > 1:
             base["vibrated repose angle"] = (float(shaken.mean()), _sem(shaken))
-    groups = [(f"{'flat' if s == 0 else f'{s:g} deg'} start", g["beta_steady_deg"].dropna(), base)
+    groups = [(f"{_start_label(s)} start", g["beta_steady_deg"].dropna(), base)
               for s, g in starts.groupby("initial_slope_deg")]
     for mat in ctx.materials.values():
         if mat["is_base"] or mat["theory"] is None:
@@ -355,7 +355,9 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
     regime is decided when every alternative is excluded for every start, or one holds for every
     start (at least 4 runs a start, the starts not differing) and the others are excluded; until then
     an alternative that holds at every start is not asked to be excluded, and one excluded for some
-    starts only asks whether the starts reach one slope (`_starts_apart`). A plane start
+    starts only asks whether the starts reach one slope (`_starts_apart`); where the starts differ,
+    the slope depends on its start within its cycles, and whether the lowest start still climbs
+    (`_starts_differ`) is what is asked. A plane start
     of equal mass meets the wall at h0 - (L/2) tan(beta), so in a box of length L no plane start is
     steeper than atan(2 h0 / L); a start sloped over a stretch from the wall and level beyond
     (`geometry.initial_slope_length_m`) holds the same grains at a steeper slope."""
@@ -391,14 +393,17 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
                        beta_cyclic_deg=beta_c if cyclic else None, phi_deg=phi,
                        **{f"p_against_{name}": (t[-1][3] if np.isfinite(t[-1][3]) else None)
                           for name, t in tested.items()})
-            per_start.append(f"{'flat' if slope == 0 else f'{slope:g} deg'} start {_pm(v)} deg"
+            per_start.append(f"{_start_label(slope)} start {_pm(v)} deg{_window(runs, slope)}"
                              + (" (no beta_cyclic at its mean phi)" if not cyclic else "")
                              + " against its " + (", its ".join(parts[:-1]) + " and its " if len(parts) > 1 else "")
                              + parts[-1])
         agree, p_agree = _starts_agree(runs) if len(by_start) > 1 else ("", float("nan"))
-        drift = slope_drift(ctx.per_cycle, runs).dropna()
+        drifts = slope_drift(ctx.per_cycle, runs)
+        drift = drifts.dropna()
+        differ = _starts_differ(by_start, drifts.groupby(runs["initial_slope_deg"]), p_agree)
         words.append(f"{mat['setting']} (phi {phi:.1f} deg): " + "; ".join(per_start) + agree
-                     + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else ""))
+                     + (f", drifting {_pm(drift)} deg/cycle over its window" if len(drift) else "")
+                     + (f"; {differ[0]}" if differ else ""))
         if len(by_start) > 1:
             core = float(_core_s(runs).median())
             still = {name: open_rows for name, rows in tested.items()   # NaN p: open
@@ -406,15 +411,16 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             holds = [name for name, rows in tested.items() if all(r[3] >= 0.05 for r in rows)]
             # an alternative holding at every start while others are open is not to be excluded itself
             sole = holds[0] if len(holds) == 1 and len(still) > 1 else None
-            open_ = [f"{name} for {len(rows)} of {len(tested[name])} starts, "
-                     + ("it holds at every start: the others to exclude" if name == sole
-                        else _close_open_starts(rows, core)) for name, rows in still.items()]
+            # where the starts differ, whether the lowest climbs decides before any alternative's runs
+            open_ = [f"{name} for {len(rows)} of {len(tested[name])} starts"
+                     + ("" if differ else ", it holds at every start: the others to exclude" if name == sole
+                        else ", " + _close_open_starts(rows, core)) for name, rows in still.items()]
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
             if decided[-1]:
                 continue
             apart = ("whether its starts reach one slope: fewer than 4 runs a start" if few else
-                     _starts_apart(by_start, still, tested, core) if p_agree >= 0.05 else "")
+                     _starts_apart(by_start, still, tested, core) if p_agree >= 0.05 else differ[1])
             parts = ([f"not excluded: {'; '.join(open_)}"] if open_ else []) + ([apart] if apart else [])
             if parts:
                 closes.append(f"{mat['setting']}: " + "; ".join(parts))
@@ -445,10 +451,53 @@ def _starts_apart(by_start: dict, still: dict, tested: dict, core_s: float) -> s
         return ""
     means = {s: float(v.mean()) for s, v in by_start.items()}
     lo, hi = min(means, key=means.get), max(means, key=means.get)
-    label = {s: "flat" if s == 0 else f"{s:g} deg" for s in (lo, hi)}
     return (f"whether its starts reach one slope ({' and '.join(split)} excluded for some starts only, the starts "
-            f"not resolved apart): the {label[lo]} and {label[hi]} starts {means[hi] - means[lo]:.2g} deg apart, "
+            f"not resolved apart): the {_start_label(lo)} and {_start_label(hi)} starts {means[hi] - means[lo]:.2g} deg apart, "
             + close_difference([by_start[lo], by_start[hi]], means[hi] - means[lo], core_s))
+
+
+def _start_label(slope: float) -> str:
+    return "flat" if slope == 0 else f"{slope:g} deg"
+
+
+def _window(runs: pd.DataFrame, slope: float) -> str:
+    """The steady window of a start's runs, in cycles: ' over cycles a-b' (medians over its runs)."""
+    g = runs[runs["initial_slope_deg"] == slope]
+    return f" over cycles {g['steady_from_cycle'].median():g}-{g['n_cycles'].median():g}" if len(g) else ""
+
+
+def _starts_differ(by_start: dict, drifts, p_agree: float) -> tuple[str, str] | None:
+    """Where the starts' steady slopes differ (ANOVA p < 0.05): (words, what would close it) for a
+    slope that depends on its start within the cycles run. The gap between the lowest and the
+    highest start closes at the lowest start's drift over its window less the highest's (Welch's
+    t interval, 95%): a rate resolved above 0 gives the cycles it needs; otherwise its upper bound
+    gives the fewest further cycles before the gap could close, or none where that bound is not
+    above 0. None where the starts do not differ."""
+    if not p_agree < 0.05:
+        return None
+    means = {s: float(v.mean()) for s, v in by_start.items()}
+    lo, hi = min(means, key=means.get), max(means, key=means.get)
+    gap = means[hi] - means[lo]
+    words = (f"its steady slope depends on its start within its cycles: the {_start_label(lo)} start "
+             f"{gap:.2g} deg below the {_start_label(hi)} start")
+    d_lo, d_hi = (drifts.get_group(s).dropna() if s in drifts.groups else pd.Series(dtype=float) for s in (lo, hi))
+    if min(len(d_lo), len(d_hi)) < 2:
+        return words, f"whether the gap closes: the {_start_label(lo)} and {_start_label(hi)} starts' drifts not measured"
+    test = stats.ttest_ind(d_lo, d_hi, equal_var=False)
+    ci = test.confidence_interval(0.95)
+    rate, upper = float(d_lo.mean() - d_hi.mean()), float(ci.high)
+    label = (f"the gap closes at {rate:.2g} deg/cycle ({ci.low:.2g} to {upper:.2g}, Welch's t on the two starts' "
+             f"drifts over their windows, n = {len(d_lo)}/{len(d_hi)})")
+    if ci.low > 0:
+        return (words + f", and closing: {label}",
+                f"whether the {_start_label(lo)} start reaches the {_start_label(hi)} start's slope: {label}, so the "
+                f"{gap:.2g} deg in about {gap / rate:.0f} more cycles; runs that long (`bulldozer.min_cycles`) decide it")
+    return (words + f", with no closing resolved: {label}",
+            f"whether the {_start_label(lo)} and {_start_label(hi)} starts meet later: {label}; "
+            + (f"at its upper bound the {gap:.2g} deg need at least {gap / upper:.0f} more cycles, runs extended past "
+               "that (`bulldozer.min_cycles`) decide it" if upper > 0 else
+               "no closing within its resolution, so more cycles do not decide it; a resolved gap at more cycles "
+               "would make the start-dependence a finding"))
 
 
 def _close_open_starts(rows, core_s: float) -> str:
