@@ -353,5 +353,26 @@ def test_a_second_regime_whose_alternative_holds_at_every_start_asks_only_to_exc
     # phi excluded at every start as well: beta_cyclic decides the regime, nothing left to close
     near = {s: [22.3, 22.7, 22.5, 22.5] for s in slopes}   # 0.7 below beta_cyclic, 3.5 below phi
     assert all(compare_to_theory(v, 26.0, 1.0).p_value < 0.05 for v in near.values())
-    _, close, decided = regime(near)
+    words, close, decided = regime(near)
     assert decided is True and close == ""
+    assert words.endswith("; so beta_cyclic at every start, the others excluded at every start")
+
+
+def test_a_start_run_longer_than_the_others_is_also_read_over_their_window_and_its_move_tested():
+    from analysis.reports.slope import _earlier_window
+
+    # the flat start ran 41 cycles (window 20-41), the sloped one 21 (window 10-21); each flat run's
+    # slope a step, 17 deg up to cycle 21 and 17 + k/2 after it: it moved 0.5-2 deg between the windows
+    runs = pd.DataFrame([{"run_id": f"f{k}", "initial_slope_deg": 0.0, "steady_from_cycle": 20, "n_cycles": 41,
+                          "beta_steady_deg": 17.0 + 0.5 * k} for k in range(1, 5)]
+                        + [{"run_id": f"s{k}", "initial_slope_deg": 20.0, "steady_from_cycle": 10, "n_cycles": 21,
+                            "beta_steady_deg": 19.0} for k in range(1, 4)])
+    cycles = np.arange(42)
+    per_cycle = {f"f{k}": {"beta_deg": pd.Series(np.where(cycles <= 21, 17.0, 17.0 + 0.5 * k), index=cycles)}
+                 for k in range(1, 5)}
+    moved = [0.5, 1.0, 1.5, 2.0]
+    p = stats.ttest_1samp(moved, 0.0).pvalue
+    assert _earlier_window(runs, 0.0, per_cycle) == (
+        f" (over cycles 10-21, as the shortest start: 17 +/- 0 (n = 4) deg; each run moved 1.25 +/- 1 (n = 4) deg "
+        f"from that window to its own, paired t p = {p:.2g})")
+    assert _earlier_window(runs, 20.0, per_cycle) == ""     # the shortest start itself

@@ -394,6 +394,7 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
                        **{f"p_against_{name}": (t[-1][3] if np.isfinite(t[-1][3]) else None)
                           for name, t in tested.items()})
             per_start.append(f"{_start_label(slope)} start {_pm(v)} deg{_window(runs, slope)}"
+                             + _earlier_window(runs, slope, ctx.per_cycle)
                              + (" (no beta_cyclic at its mean phi)" if not cyclic else "")
                              + " against its " + (", its ".join(parts[:-1]) + " and its " if len(parts) > 1 else "")
                              + parts[-1])
@@ -418,6 +419,8 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
             if decided[-1]:
+                words[-1] += (f"; so {holds[0]} at every start, the others excluded at every start" if open_
+                              else "; so none of them: each excluded at every start")
                 continue
             apart = ("whether its starts reach one slope: fewer than 4 runs a start" if few else
                      _starts_apart(by_start, still, tested, core) if p_agree >= 0.05 else differ[1])
@@ -464,6 +467,28 @@ def _window(runs: pd.DataFrame, slope: float) -> str:
     """The steady window of a start's runs, in cycles: ' over cycles a-b' (medians over its runs)."""
     g = runs[runs["initial_slope_deg"] == slope]
     return f" over cycles {g['steady_from_cycle'].median():g}-{g['n_cycles'].median():g}" if len(g) else ""
+
+
+def _earlier_window(runs: pd.DataFrame, slope: float, per_cycle: dict) -> str:
+    """For a start whose runs ran longer than the shortest start's: its slope over the shortest
+    start's window too (medians of its cycles), and how far each run moved from that window to
+    its own (paired t, n - 1 dof); "" for a start of the shortest runs."""
+    length = runs.groupby("initial_slope_deg")[["steady_from_cycle", "n_cycles"]].median()
+    first, last = length.loc[length["n_cycles"].idxmin()]
+    if length.loc[slope, "n_cycles"] <= last:
+        return ""
+    earlier, moved = [], []
+    for _, r in runs[runs["initial_slope_deg"] == slope].iterrows():
+        b = per_cycle[r["run_id"]]["beta_deg"]
+        then = b[(b.index >= first) & (b.index <= last)].dropna()
+        if len(then) and np.isfinite(r["beta_steady_deg"]):
+            earlier.append(float(then.mean()))
+            moved.append(float(r["beta_steady_deg"]) - earlier[-1])
+    if len(moved) < 2:
+        return ""
+    p = stats.ttest_1samp(moved, 0.0).pvalue
+    return (f" (over cycles {first:g}-{last:g}, as the shortest start: {_pm(pd.Series(earlier))} deg; each run moved "
+            f"{_pm(pd.Series(moved))} deg from that window to its own, paired t p = {p:.2g})")
 
 
 def _starts_differ(by_start: dict, drifts, p_agree: float) -> tuple[str, str] | None:
