@@ -267,3 +267,30 @@ def test_an_until_steady_record_stands_for_its_run_when_it_stopped(tmp_path, tin
     assert is_recorded(run, record())           # ...and one that ran to the upper bound is the same scene
     ran["bulldozer"]["cycles"] = 4
     assert not is_recorded(study.runs[1], record(max_cycles=10, stopped="steady"))   # another stroke
+
+
+def test_a_selected_run_takes_no_folder_or_record_of_a_run_left_out_of_the_selection(tmp_path, tiny_dict):
+    from liggghts_driver.study.adopt import adopt_earlier_ids, drop_superseded
+    from liggghts_driver.study.results import make_record, record_text
+    from liggghts_driver.study.spec import selected
+
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    study = load_study(write_study(tmp_path / "s.toml", grid={"bulldozer.cycles": [3, 4]}))
+    root = tmp_path / "runs"
+    short, long_ = study.runs
+    folder = study.directory(root) / short.id    # the 3-cycle run, finished: the 4-cycle one could extend it
+    manifest = {"status": "done", "scene": short.scene.to_dict(), "scene_sha256": "x", "ended": "t", "wall_s": 1.0}
+    folder.mkdir(parents=True)
+    write_manifest(folder, manifest)
+    rec = record_path(study, short.id, root)
+    rec.parent.mkdir(parents=True)
+    rec.write_text(record_text(make_record(study, short, manifest)))
+    only = selected(study, ["bulldozer.cycles=4"])
+    assert [r.id for r in only.runs] == [long_.id] and only.run_ids == {short.id, long_.id}
+    assert adopt_earlier_ids(only, root) == [] and folder.is_dir()
+    assert drop_superseded(only, long_, root) == [] and rec.exists()
+    # once the 3-cycle run is no run of the study, the 4-cycle one goes on from its folder
+    (longer,) = load_study(write_study(tmp_path / "s.toml", grid={"bulldozer.cycles": [4]})).runs
+    again = load_study(tmp_path / "s.toml")
+    assert adopt_earlier_ids(again, root) == [(short.id, longer.id)]
+    assert drop_superseded(again, longer, root) == [rec]

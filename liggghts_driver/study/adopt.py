@@ -46,7 +46,7 @@ def adopt_earlier_ids(study: Study, root: str | Path = DEFAULT_ROOT) -> list[tup
     renamed = []
     study_dir = study.directory(root)
     rdir = results_dir(study, root)
-    ids = {r.id for r in study.runs}
+    ids = study.run_ids
     orphans = {o: read_manifest(o) for o in (sorted(study_dir.iterdir()) if study_dir.is_dir() else [])
                if o.is_dir() and o.name not in ids and not is_locked(o)}   # a live run keeps its folder
     for run in study.runs:
@@ -78,7 +78,7 @@ def adopt_earlier_ids(study: Study, root: str | Path = DEFAULT_ROOT) -> list[tup
 def drop_superseded(study: Study, run, root: str | Path = DEFAULT_ROOT) -> list[Path]:
     """Remove the result files that the run's own record supersedes: of no run of the study, for
     the same scene but for where it stops (the run it extended)."""
-    ids = {r.id for r in study.runs}
+    ids = study.run_ids
     dropped = []
     for other in sorted(results_dir(study, root).glob("*.json")):
         rec = read_record(other)

@@ -130,9 +130,16 @@ class Study:
     calibration: str | None = None     # a results folder (<root>/results/<name>/) calibrating the base pile
     repose: str | None = None          # a results folder of the base pile shaken in its box (drive = box)
     report: str | None = None          # the reproduction report's Markdown file (relative to the working directory)
+    selected_from: tuple[str, ...] = ()  # `selected`: the ids of every run of the study the runs were chosen from
 
     def directory(self, root: str | Path = DEFAULT_ROOT) -> Path:
         return Path(root) / self.name
+
+    @property
+    def run_ids(self) -> set[str]:
+        """The ids of every run of the study file, those `selected` left out included: folders and
+        records of these belong to a run and are never taken or dropped for another."""
+        return set(self.selected_from) | {r.id for r in self.runs}
 
     @property
     def cores_per_run(self) -> int:
@@ -360,4 +367,4 @@ def selected(study: Study, selections) -> Study:
     if not runs:
         raise UsageError(f"--only {' '.join(t for t, _, _ in wanted)}: selects none of the study's "
                          f"{len(study.runs)} runs")
-    return dataclasses.replace(study, runs=runs)
+    return dataclasses.replace(study, runs=runs, selected_from=tuple(sorted(study.run_ids)))
