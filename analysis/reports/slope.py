@@ -452,11 +452,17 @@ def _starts_apart(by_start: dict, still: dict, tested: dict, core_s: float) -> s
     split = [name for name, rows in still.items() if len(rows) < len(tested[name])]
     if not split:
         return ""
+    lo, hi, gap = _farthest_starts(by_start)
+    return (f"whether its starts reach one slope ({' and '.join(split)} excluded for some starts only, the starts "
+            f"not resolved apart): the {_start_label(lo)} and {_start_label(hi)} starts {gap:.2g} deg apart, "
+            + close_difference([by_start[lo], by_start[hi]], gap, core_s))
+
+
+def _farthest_starts(by_start: dict) -> tuple[float, float, float]:
+    """The starts of the lowest and the highest mean steady slope, and the gap between them (deg)."""
     means = {s: float(v.mean()) for s, v in by_start.items()}
     lo, hi = min(means, key=means.get), max(means, key=means.get)
-    return (f"whether its starts reach one slope ({' and '.join(split)} excluded for some starts only, the starts "
-            f"not resolved apart): the {_start_label(lo)} and {_start_label(hi)} starts {means[hi] - means[lo]:.2g} deg apart, "
-            + close_difference([by_start[lo], by_start[hi]], means[hi] - means[lo], core_s))
+    return lo, hi, means[hi] - means[lo]
 
 
 def _start_label(slope: float) -> str:
@@ -500,9 +506,7 @@ def _starts_differ(by_start: dict, drifts, p_agree: float) -> tuple[str, str] | 
     above 0. None where the starts do not differ."""
     if not p_agree < 0.05:
         return None
-    means = {s: float(v.mean()) for s, v in by_start.items()}
-    lo, hi = min(means, key=means.get), max(means, key=means.get)
-    gap = means[hi] - means[lo]
+    lo, hi, gap = _farthest_starts(by_start)
     words = (f"its steady slope depends on its start within its cycles: the {_start_label(lo)} start "
              f"{gap:.2g} deg below the {_start_label(hi)} start")
     d_lo, d_hi = (drifts.get_group(s).dropna() if s in drifts.groups else pd.Series(dtype=float) for s in (lo, hi))
