@@ -288,9 +288,9 @@ def test_a_selected_run_takes_no_folder_or_record_of_a_run_left_out_of_the_selec
     only = selected(study, ["bulldozer.cycles=4"])
     assert [r.id for r in only.runs] == [long_.id] and only.run_ids == {short.id, long_.id}
     assert adopt_earlier_ids(only, root) == [] and folder.is_dir()
-    assert drop_superseded(only, long_, root) == [] and rec.exists()
+    assert drop_superseded(only, [long_], root) == [] and rec.exists()
     # once the 3-cycle run is no run of the study, the 4-cycle one goes on from its folder
     (longer,) = load_study(write_study(tmp_path / "s.toml", grid={"bulldozer.cycles": [4]})).runs
     again = load_study(tmp_path / "s.toml")
     assert adopt_earlier_ids(again, root) == [(short.id, longer.id)]
-    assert drop_superseded(again, longer, root) == [rec]
+    assert drop_superseded(again, [longer], root) == [rec]

@@ -75,15 +75,18 @@ def adopt_earlier_ids(study: Study, root: str | Path = DEFAULT_ROOT) -> list[tup
     return renamed
 
 
-def drop_superseded(study: Study, run, root: str | Path = DEFAULT_ROOT) -> list[Path]:
-    """Remove the result files that the run's own record supersedes: of no run of the study, for
-    the same scene but for where it stops (the run it extended)."""
+def drop_superseded(study: Study, runs, root: str | Path = DEFAULT_ROOT) -> list[Path]:
+    """Remove the result files that the records of `runs` (StudyRuns) supersede: of no run of the
+    study, for the same scene as one of them but for where it stops (the run it extended). Each
+    record of the study is read once."""
     ids = study.run_ids
+    wanted = [r.scene.stated() for r in runs]
     dropped = []
-    for other in sorted(results_dir(study, root).glob("*.json")):
-        rec = read_record(other)
-        stated = stated_of((rec or {}).get("scene"))
-        if other.stem not in ids and stated is not None and same_but_length(stated, run.scene.stated()):
+    for other in sorted(results_dir(study, root).glob("*.json")) if wanted else []:
+        if other.stem in ids:
+            continue
+        stated = stated_of((read_record(other) or {}).get("scene"))
+        if stated is not None and any(same_but_length(stated, w) for w in wanted):
             other.unlink()
             dropped.append(other)
     return dropped

@@ -131,7 +131,7 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
         from .adopt import adopt_earlier_ids
 
         adopt_earlier_ids(study, root)
-    written = []
+    written, recorded = [], []
     for run in study.runs if runs is None else runs:
         folder = study.directory(root) / run.id
         manifest = read_manifest(folder)
@@ -150,9 +150,10 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(path, record_text(rec))
         written.append(path)
-        from .adopt import drop_superseded
+        recorded.append(run)
+    from .adopt import drop_superseded
 
-        drop_superseded(study, run, root)
+    drop_superseded(study, recorded, root)
     return written
 
 
