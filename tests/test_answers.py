@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from analysis.physics.design import runs_for_difference, runs_for_exponent
-from analysis.physics.statistics import compare_to_theory
+from analysis.physics.design import runs_for_difference, runs_for_exponent, theory_sd_for_equivalence
+from analysis.physics.statistics import compare_to_theory, equivalence_to_theory
 from analysis.reports.answers import Answer, close_against_theory, close_difference, close_exponent, cost
 from analysis.reports.context import Context, Measured
 from analysis.reports.document import SUMMARY_MARK, Doc
@@ -127,6 +127,24 @@ def test_the_slope_question_is_settled_when_one_alternative_holds_for_every_star
     assert (f"; the starts do not differ from one another (one-way ANOVA over 2 starts, 6 runs: "
             f"F = {anova.statistic:.2f}, p = {anova.pvalue:.2g})") in a.answer
     assert "a second friction regime" in a.closes   # the question asks for two; one is measured
+
+
+def test_an_alternative_no_start_excludes_settles_the_slope_question_only_when_each_start_is_shown_near_it(tmp_path):
+    starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
+    # beta_cyclic 9 +/- 0.2: each start within +/- 3 deg of it (half its distance to phi, 15)
+    a = _answer_with_a_shaken_pile(tmp_path, starts, beta_cyclic_sd=0.2)
+    e = equivalence_to_theory([8.9, 9.1, 9.0], 9.0, 0.2, 3.0)
+    assert a.settled and e.within
+    assert (f"consistent with beta_cyclic (9.0 deg), with no other tested, and within +/- 3 deg of it (half its "
+            f"distance to phi (15.0 deg)) at 2 of 2 starts (TOST: flat p = {e.p_value:.2g}, 20 deg p = ") in a.answer
+    # beta_cyclic known to 1.5 deg only: no start excludes it, phi is excluded at both, yet the 90% interval
+    # of each start's difference (t on 2 dof with the theory's 1.5 in quadrature) reaches past 3 deg
+    a = _answer_with_a_shaken_pile(tmp_path, starts, beta_cyclic_sd=1.5)
+    e = equivalence_to_theory([8.9, 9.1, 9.0], 9.0, 1.5, 3.0)
+    assert not e.within and e.high > 3.0
+    assert not a.settled and "at 0 of 2 starts (TOST: flat p = " in a.answer and "tracking beta_cyclic (9.0 deg) is not settled" in a.answer
+    assert "beta_cyclic (9.0 deg) within +/- 3 deg at every start (TOST): the flat start: no number of runs: the theory's " \
+           "own uncertainty (1.5) must shrink below" in a.closes
 
 
 def test_starts_whose_steady_slopes_differ_are_said_to_differ():
@@ -324,16 +342,23 @@ def test_a_second_regime_whose_alternative_holds_at_every_start_asks_only_to_exc
     starts = _starts({0.0: [8.9, 9.1, 9.0], 20.0: [9.2, 8.8, 9.0]})
     theory = predict(26.0, 10.0)   # beta_cyclic 23.2
 
-    def regime(slopes):
+    def regime(slopes, beta_cyclic_sd=0.5):
         runs = pd.DataFrame([{"run_id": f"s{s:g}-{k}", "beta_steady_deg": b, "drive": "wall", "lid_kg": 0.0,
                               "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s,
                               "steady_from_cycle": 10, "n_cycles": 20, "wall_s": 1000.0}
                              for s, bs in slopes.items() for k, b in enumerate(bs)])
         materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0)},
                      "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
-                                "beta_cyclic_sd": 0.5, "runs": runs, "starts": runs}}
+                                "beta_cyclic_sd": beta_cyclic_sd, "runs": runs, "starts": runs,
+                                "phi_values": np.full(30, 26.0)}}
         per_cycle = {r: {"beta_deg": pd.Series(18.0, index=np.arange(20))} for r in runs["run_id"]}
-        return _second_regime(_doc(tmp_path), Context(starts, starts, starts, starts, materials, per_cycle, {}))
+        doc = _doc(tmp_path)
+        out = _second_regime(doc, Context(starts, starts, starts, starts, materials, per_cycle, {}))
+        numbers.clear()
+        numbers.update({n["key"]: n for n in doc.numbers})
+        return out
+
+    numbers = {}
 
     # beta_cyclic not excluded at any start (p 0.28-0.50); phi excluded at the flat start only (p 0.042),
     # open at the others (0.054, 0.24); the starts do not differ (ANOVA p 0.19)
@@ -350,12 +375,34 @@ def test_a_second_regime_whose_alternative_holds_at_every_start_asks_only_to_exc
     assert ("whether its starts reach one slope (phi excluded for some starts only, the starts not resolved "
             "apart): the flat and 30 deg starts 1.5 deg apart, "
             + close_difference([slopes[0.0], slopes[30.0]], 1.5, 1000.0)) in close
-    # phi excluded at every start as well: beta_cyclic decides the regime, nothing left to close
+    # phi excluded at every start as well, beta_cyclic excluded at none: that alone does not decide the
+    # regime, each start must be shown within half beta_cyclic's distance to phi of it (TOST)
     near = {s: [22.3, 22.7, 22.5, 22.5] for s in slopes}   # 0.7 below beta_cyclic, 3.5 below phi
     assert all(compare_to_theory(v, 26.0, 1.0).p_value < 0.05 for v in near.values())
+    beta_c = theory["beta_cyclic_deg"]
+    margin = (26.0 - beta_c) / 2
+    wide = equivalence_to_theory(near[0.0], beta_c, 0.5, margin)   # -0.7 +/- 1.19 at 90%: reaches past -1.4
+    assert not wide.within and wide.low < -margin
     words, close, decided = regime(near)
+    assert decided is False
+    assert (f"consistent with beta_cyclic at every start and the others excluded at every start, but shown within "
+            f"+/- {margin:.2g} deg of it, half its distance to phi") in words
+    assert "at 0 of 3 starts only: tracking beta_cyclic is not settled" in words
+    assert close.startswith(f"strong: beta_cyclic within +/- {margin:.2g} deg at every start (TOST): the flat start: ")
+    need = theory_sd_for_equivalence(wide.difference, margin)
+    assert need < 0.5 and (f"the theory's own uncertainty (0.5) must shrink below {need:.2g} (about "
+                           f"{int(np.ceil(30 * (0.5 / need) ** 2))} calibration seeds against its 30)") in close
+    entry = numbers["regime[strong].near_beta_cyclic.start_0"]
+    assert entry["tost_p_value"] == pytest.approx(wide.p_value) and entry["within"] is False
+    # with beta_cyclic known to 0.3 deg, slopes 0.5 below it (3.3 below phi) are within its margin at every
+    # start: decided
+    nearer = {s: [22.6, 22.8, 22.7, 22.7] for s in slopes}
+    tight = equivalence_to_theory(nearer[0.0], beta_c, 0.3, margin)
+    assert tight.within and compare_to_theory(nearer[0.0], 26.0, 1.0).p_value < 0.05
+    words, close, decided = regime(nearer, beta_cyclic_sd=0.3)
     assert decided is True and close == ""
-    assert words.endswith("; so beta_cyclic at every start, the others excluded at every start")
+    assert words.endswith("the others excluded at every start") and "; so beta_cyclic at every start, within" in words
+    assert f"flat {tight.difference:+.2g} ({tight.low:+.2g} to {tight.high:+.2g}, TOST p = {tight.p_value:.2g})" in words
 
 
 def test_a_start_run_longer_than_the_others_is_also_read_over_their_window_and_its_move_tested():

@@ -108,3 +108,27 @@ def test_large_effects_need_the_fewest_runs_where_scipys_noncentral_t_gives_nan(
     assert runs_for_difference(1.4, 13.5, two_sample=True) == 2
     powers = [_two_sided_power(nc, dof, 0.05) for nc in (10.0, 20.0, 60.0) for dof in (2, 6, 26)]
     assert all(np.isfinite(powers)) and all(0.99 < p <= 1.0 for p in powers)
+
+
+def test_the_runs_to_show_a_mean_within_a_margin_reach_the_power_they_promise_in_a_simulation():
+    from analysis.physics.design import runs_for_equivalence, theory_sd_for_equivalence
+    from analysis.physics.statistics import equivalence_to_theory
+
+    rng = np.random.default_rng(5)
+    sd, theory_sd, difference, margin = 1.0, 0.2, 0.3, 1.0
+    n = runs_for_equivalence(sd, theory_sd, difference, margin)
+
+    def power(k, trials=2000):
+        hits = 0
+        for _ in range(trials):
+            theory = rng.normal(0.0, theory_sd)   # the theory itself off by its SD
+            hits += equivalence_to_theory(rng.normal(difference, sd, k), theory, theory_sd, margin).within
+        return hits / trials
+    assert power(n) >= 0.78 and power(max(n // 2, 2)) < 0.7
+    # no runs show a difference at the margin; a theory too uncertain must shrink first, to the SD
+    # at which infinitely many runs just reach the power
+    assert runs_for_equivalence(sd, 0.0, 1.0, 1.0) is None
+    need = theory_sd_for_equivalence(difference, margin)
+    assert runs_for_equivalence(sd, need * 1.05, difference, margin) is None
+    assert runs_for_equivalence(sd, need * 0.9, difference, margin) is not None
+

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from analysis.physics.statistics import compare_to_theory, errors_in_variables_fit, t_interval
+from analysis.physics.statistics import (compare_to_theory, equivalence_of_means, equivalence_to_theory,
+                                        errors_in_variables_fit, t_interval)
 
 
 @pytest.mark.parametrize("values", [[1.0, 2.5, 1.7], [0.2, 0.3, 0.25, 0.4, 0.1, 0.33]])
@@ -48,6 +49,31 @@ def test_theory_uncertainty_adds_in_quadrature():
     c = compare_to_theory(values, 14.0, theory_sd=2 * se)
     assert c.combined_sd == pytest.approx(np.sqrt(5) * se)
     assert c.p_value > compare_to_theory(values, 14.0).p_value
+
+
+def test_the_equivalence_test_is_two_one_sided_t_tests_and_its_90_percent_interval_inside_the_margin():
+    values = [17.1, 15.2, 16.4, 18.0]    # mean 16.675, 2.675 above 14: its 90% interval 1.28 to 4.07
+    e = equivalence_to_theory(values, 14.0, 0.0, 4.5)
+    low = stats.ttest_1samp(values, 14.0 - 4.5, alternative="greater").pvalue
+    high = stats.ttest_1samp(values, 14.0 + 4.5, alternative="less").pvalue
+    assert e.p_value == pytest.approx(max(low, high)) and e.n == 4
+    ci = stats.ttest_1samp(values, 14.0).confidence_interval(0.90)
+    assert (e.low + 14.0, e.high + 14.0) == pytest.approx((ci.low, ci.high))
+    assert e.within and -4.5 < e.low and e.high < 4.5
+    assert not equivalence_to_theory(values, 14.0, 0.0, 4.0).within   # the interval reaches 4.07
+    # the theory's own uncertainty widens the interval as in compare_to_theory, so a tight mean next to
+    # an uncertain theory is not shown near it
+    assert not equivalence_to_theory(values, 14.0, 1.5, 4.5).within
+    with pytest.raises(ValueError, match="margin"):
+        equivalence_to_theory(values, 14.0, 0.0, 0.0)
+
+
+def test_the_equivalence_of_two_ensembles_is_welchs_two_one_sided_tests():
+    a, b = [1.0, 2.0, 3.0, 2.5], [2.0, 2.2, 1.8, 2.1, 2.4]
+    e = equivalence_of_means(a, b, 1.5)
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.90)
+    assert (e.low, e.high) == pytest.approx((ci.low, ci.high)) and e.within == bool(-1.5 < ci.low and ci.high < 1.5)
+    assert e.p_value < 0.05 and not equivalence_of_means(a, b, 0.5).within
 
 
 def test_linear_fit_on_exact_x_is_least_squares():

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, stats
 
 from analysis.errors import InvalidParameter
 
@@ -140,3 +140,60 @@ def runs_against_theory(sd: float, theory_sd: float, delta: float, *, alpha: flo
         return _two_sided_power(abs(delta) / math.sqrt(sd ** 2 / n + theory_sd ** 2), n - 1, alpha) >= power
 
     return _fewest(reaches)
+
+
+def runs_for_equivalence(sd: float, theory_sd: float, difference: float, margin: float, *,
+                         alpha: float = 0.05, power: float = 0.8) -> int | None:
+    """Runs for `analysis.physics.statistics.equivalence_to_theory` to show a mean within
+    +/- `margin` of a theory value of standard uncertainty `theory_sd` with probability `power`,
+    where the truth lies `difference` from it (|difference| < margin): the fewest n >= 2 for which
+    both one-sided t-tests reject, each a noncentral t of noncentrality (margin -/+ difference) /
+    sqrt(sd^2 / n + theory_sd^2) (the union bound: the power is at least the sum of the two less 1).
+    None when no n does: the difference lies at or beyond the margin, or the theory's own
+    uncertainty keeps the power below `power` (it must shrink first)."""
+    _positive("sd", sd)
+    _positive("margin", margin)
+    if not (np.isfinite(theory_sd) and theory_sd >= 0):
+        raise InvalidParameter("theory_sd", theory_sd, "must be a finite number >= 0")
+    if not np.isfinite(difference):
+        raise InvalidParameter("difference", difference, "must be a finite number")
+    if abs(difference) >= margin:
+        return None
+
+    def one_sided(nc, dof):
+        crit = stats.norm.ppf(1 - alpha) if dof is None else stats.t.ppf(1 - alpha, dof)
+        p = stats.norm.sf(crit - nc) if dof is None else stats.nct.sf(crit, dof, nc)
+        return float(p) if np.isfinite(p) else float(stats.norm.sf(crit - nc))   # scipy's far-tail NaN
+
+    def tost_power(scale, dof):
+        return one_sided((margin + difference) / scale, dof) + one_sided((margin - difference) / scale, dof) - 1.0
+
+    if theory_sd > 0 and _tost_power_known_mean(theory_sd, difference, margin, alpha) < power:
+        return None
+
+    def reaches(n):
+        return tost_power(math.sqrt(sd ** 2 / n + theory_sd ** 2), n - 1) >= power
+
+    return _fewest(reaches)
+
+
+def _tost_power_known_mean(theory_sd: float, difference: float, margin: float, alpha: float) -> float:
+    """The TOST's power (union bound) with infinitely many runs: only the theory's SD is left."""
+    z = stats.norm.ppf(1 - alpha)
+    return float(stats.norm.sf(z - (margin + difference) / theory_sd)
+                 + stats.norm.sf(z - (margin - difference) / theory_sd) - 1.0)
+
+
+def theory_sd_for_equivalence(difference: float, margin: float, *, alpha: float = 0.05,
+                              power: float = 0.8) -> float:
+    """The largest standard uncertainty of the theory value with which some number of runs still
+    shows a mean `difference` from it within +/- `margin` at `power` (`runs_for_equivalence`):
+    what a theory too uncertain for the test must shrink to first; 0 where |difference| >= margin."""
+    _positive("margin", margin)
+    if not np.isfinite(difference):
+        raise InvalidParameter("difference", difference, "must be a finite number")
+    if abs(difference) >= margin:
+        return 0.0
+    return float(optimize.brentq(lambda s: _tost_power_known_mean(s, difference, margin, alpha) - power,
+                                 1e-9 * margin, margin))
+

@@ -97,6 +97,65 @@ def compare_to_theory(values, theory: float, theory_sd: float = 0.0) -> Comparis
 
 
 @dataclass(frozen=True)
+class Equivalence:
+    """Whether an ensemble's mean lies within +/- margin of a theory value (two one-sided tests)."""
+    difference: float  # measured mean - theory
+    combined_sd: float  # sqrt(SE_measured^2 + sd_theory^2)
+    margin: float
+    low: float  # the difference's two-sided (1 - 2 alpha) interval, the one the TOST reads
+    high: float
+    p_value: float  # the larger of the two one-sided p's: below alpha, within the margin
+    n: int
+    alpha: float = 0.05
+
+    @property
+    def within(self) -> bool:
+        return self.p_value < self.alpha
+
+    def __str__(self) -> str:
+        return (f"{self.difference:+.3g} ({self.low:+.3g} to {self.high:+.3g}, {1 - 2 * self.alpha:.0%}) "
+                f"{'within' if self.within else 'not shown within'} +/- {self.margin:.3g} "
+                f"(TOST p = {self.p_value:.2g}, n = {self.n})")
+
+
+def equivalence_to_theory(values, theory: float, theory_sd: float, margin: float,
+                          alpha: float = 0.05) -> Equivalence:
+    """Two one-sided tests (Schuirmann's TOST) of an ensemble's mean against theory +/- margin,
+    on the combined SD of `compare_to_theory` with t_{n-1}: within the margin at level `alpha`
+    when both "mean - theory <= -margin" and ">= margin" are rejected, i.e. when the difference's
+    (1 - 2 alpha) interval lies inside (-margin, margin). A mean that `compare_to_theory` does not
+    tell from the theory is not thereby shown near it: that takes this test."""
+    c = compare_to_theory(values, theory, theory_sd)
+    if not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"margin = {margin!r}: must be finite and > 0")
+    if not 0 < alpha < 0.5:
+        raise ValueError(f"alpha = {alpha!r}: must lie within (0, 0.5)")
+    dof = c.n - 1
+    p_low = stats.t.sf((c.difference + margin) / c.combined_sd, dof)    # against mean - theory <= -margin
+    p_high = stats.t.cdf((c.difference - margin) / c.combined_sd, dof)  # against mean - theory >= margin
+    half = stats.t.ppf(1 - alpha, dof) * c.combined_sd
+    return Equivalence(c.difference, c.combined_sd, float(margin), c.difference - half, c.difference + half,
+                       float(max(p_low, p_high)), c.n, alpha)
+
+
+def equivalence_of_means(values, other, margin: float, alpha: float = 0.05) -> Equivalence:
+    """The TOST of `equivalence_to_theory` for two ensembles (mean of `values` less mean of
+    `other`), each one-sided test Welch's t (scipy's `ttest_ind`, unequal variances)."""
+    a, b = _finite_1d("values", values), _finite_1d("other", other)
+    if min(a.size, b.size) < 2:
+        raise ValueError(f"values and other have n = {a.size} and {b.size}: each needs at least 2 runs")
+    if not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"margin = {margin!r}: must be finite and > 0")
+    low = stats.ttest_ind(a + margin, b, equal_var=False, alternative="greater")
+    high = stats.ttest_ind(a - margin, b, equal_var=False, alternative="less")
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(1 - 2 * alpha)
+    diff = float(a.mean() - b.mean())
+    se = float(np.hypot(np.std(a, ddof=1) / np.sqrt(a.size), np.std(b, ddof=1) / np.sqrt(b.size)))
+    return Equivalence(diff, se, float(margin), float(ci.low), float(ci.high),
+                       float(max(low.pvalue, high.pvalue)), a.size, alpha)
+
+
+@dataclass(frozen=True)
 class Fit:
     """y = a + k x (linear) or y = a x^k (power): the slope or exponent k with its t interval."""
     slope: float  # k

@@ -9,13 +9,14 @@ what a real difference of that size would need, not a promise that more runs wil
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import pandas as pd
 
 from analysis.physics.design import (MAX_RUNS, pooled_sd, runs_against_theory, runs_for_difference,
-                                     runs_for_exponent)
+                                     runs_for_equivalence, runs_for_exponent, theory_sd_for_equivalence)
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,37 @@ def close_against_theory(groups, delta: float, theory_sd: float, core_s_per_run:
                 f"{abs(delta):.2g}; it must shrink below {abs(delta) / 2.8:.2g} first")
     return (f"to resolve {abs(delta):.2g} at the pooled SD {sd:.2g} ({dof} dof) and the theory's "
             f"{theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
+
+
+def close_equivalence(groups, difference: float, margin: float, theory_sd: float, core_s_per_run: float, *,
+                      theory_seeds: int | None = None, reference: str = "the theory") -> str:
+    """Runs per ensemble (each of `groups`, the ensembles whose means lie `difference` from one
+    theory value of standard uncertainty `theory_sd`) for the TOST to show that difference within
+    +/- `margin`; or why none do: a difference at or beyond the margin, or a theory too uncertain,
+    with the calibration seeds (`theory_seeds` made so far, its SD shrinking as 1/sqrt(seeds)) that
+    would bring its uncertainty down far enough. `reference` names the value (an ensemble's mean
+    taken at its standard error, say) in the words."""
+    groups = [_finite(g) for g in groups]
+    sd, dof = pooled_sd(groups)
+    if not (np.isfinite(sd) and sd > 0 and np.isfinite(difference)):
+        return "no spread measured to plan from (2 runs per ensemble first)"
+    if abs(difference) >= margin:
+        return (f"no number of runs at this difference: {difference:+.2g} lies at or beyond the margin "
+                f"{margin:.2g}")
+    n = runs_for_equivalence(sd, theory_sd, difference, margin)
+    if n is None:
+        need = theory_sd_for_equivalence(difference, margin)
+        seeds = (f" (about {math.ceil(theory_seeds * (theory_sd / need) ** 2)} calibration seeds against its "
+                 f"{theory_seeds})" if theory_seeds and need > 0 else "")
+        return (f"no number of runs: {reference}'s own uncertainty ({theory_sd:.2g}) must shrink below "
+                f"{need:.2g}{seeds} before {difference:+.2g} can be shown within +/- {margin:.2g}")
+    text = (f"to show {difference:+.2g} within +/- {margin:.2g} at the pooled SD {sd:.2g} ({dof} dof) and "
+            f"{reference}'s {theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
+    halved = runs_for_equivalence(sd, theory_sd / 2, difference, margin) if theory_seeds and theory_sd > 0 else None
+    if halved is not None and n > 10 * max(map(len, groups)):   # the theory's uncertainty is what costs runs
+        text += (f"; with 4 times the calibration seeds ({4 * theory_seeds}, {reference}'s SD halved), "
+                 f"{halved} runs per ensemble")
+    return text
 
 
 def close_exponent(x, y, core_s_per_run: float, *, delta: float = 1.0) -> str:

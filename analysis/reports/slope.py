@@ -15,8 +15,8 @@ from scipy.constants import g as GRAVITY_M_S2
 
 from analysis.errors import InvalidParameter
 from analysis.physics.coulomb import predict
-from analysis.physics.statistics import compare_to_theory
-from analysis.reports.answers import Answer, close_against_theory, close_difference
+from analysis.physics.statistics import compare_to_theory, equivalence_of_means, equivalence_to_theory
+from analysis.reports.answers import Answer, close_against_theory, close_difference, close_equivalence
 from analysis.reports.context import Context, _core_s, _sem, _slopes, _starts
 from analysis.reports.document import Doc, _pm
 from analysis.reports.localisation import slope_drift
@@ -239,8 +239,9 @@ def _vibrated_repose(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list
 
 def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -> None:
     """Question 1's row of the answers: for each alternative, the starts whose steady slope differs
-    from it (p < 0.05); settled when one alternative holds for every start, every other one fails
-    for every start and the starts do not differ from one another, or every alternative fails.
+    from it (p < 0.05); settled when one alternative holds for every start (no start excludes it and
+    each is shown near it, `_base_near_every_start`), every other one fails for every start and the
+    starts do not differ from one another, or every alternative fails.
     Open alternatives get the runs per start that would resolve the smallest difference still open."""
     table = pd.DataFrame(tests)
     if table.empty:
@@ -268,15 +269,20 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
     mean = "; ".join(f"{_start_label(s)} start {_pm(g['beta_steady_deg'])} deg"
                      for s, g in starts.groupby("initial_slope_deg")) + agree
     n_alt = table["alternative"].nunique()
-    settled = (len(holds) == 1 and len(fails) == n_alt - 1) or len(fails) == n_alt
-    apart = settled and bool(holds) and p_agree < 0.05   # each start agrees with it, yet not with one another
+    one = len(holds) == 1 and len(fails) == n_alt - 1
+    apart = one and p_agree < 0.05   # each start agrees with it, yet not with one another
     if apart:
-        settled = False
         closes.append(f"whether the starts reach one slope: they differ (p = {p_agree:.2g}), so {holds[0]} holds start "
                       "by start only; more runs per start")
-    answer = (f"steady slopes {mean}; " + (f"consistent with {holds[0]}, with no other tested" if settled and holds else
-                                           f"each start consistent with {holds[0]}, with no other tested, but the "
+    seeds = len((ctx.base or {}).get("phi_values", ())) or None
+    near, far = (_base_near_every_start(doc, table, holds[0], core, seeds) if one and not apart and n_alt > 1
+                 else ("", ""))
+    if far:
+        closes.append(far)
+    settled = (one and not apart and not far) or len(fails) == n_alt
+    answer = (f"steady slopes {mean}; " + (f"each start consistent with {holds[0]}, with no other tested, but the "
                                            "starts differ from one another" if apart else
+                                           f"consistent with {holds[0]}, with no other tested{near}" if one else
                                            "none of them" if settled else
                                            "no alternative is singled out") + f" ({'; '.join(verdicts)})")
     if not any("shaken" in t for t in tests):
@@ -291,9 +297,48 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
         settled = False
     doc.answer(Answer("1. Slope selection: beta_cyclic, the repose angle or the vibrated one?", answer,
                       "each start's ensemble against beta_cyclic and phi with their uncertainty (t, n - 1 dof), "
-                      "against the shaken pile by Welch's t (paired where they are the same piles); "
+                      "against the shaken pile by Welch's t (paired where they are the same piles); an alternative "
+                      "no start excludes, the others excluded, is tracked only where each start is shown within half "
+                      "its distance to the nearest other (two one-sided tests, TOST, at 5%); "
                       f"n = {'/'.join(str(len(g)) for _, g in starts.groupby('initial_slope_deg'))} per start",
                       settled, "; ".join(closes)))
+
+
+def _base_near_every_start(doc: "Doc", table: pd.DataFrame, sole: str, core_s: float,
+                           calibration_seeds: int | None) -> tuple[str, str]:
+    """The base's counterpart of `_near_every_start`: each start's slope within half the distance
+    from the alternative `sole` to the nearest other one (TOST at 5%; against the shaken pile the
+    two-sample one, Welch's t). Returns (the words after "consistent with X, with no other tested",
+    what would close it: "" where every start is within)."""
+    def centre(g):
+        row = g.iloc[0]
+        shaken = row.get("shaken")
+        return float(np.mean(shaken)) if isinstance(shaken, pd.Series) else float(row["values"].mean() - row["difference"])
+
+    targets = {name: centre(g) for name, g in table.groupby("alternative", sort=False)}
+    nearest, gap = min(((n, abs(t - targets[sole])) for n, t in targets.items() if n != sole), key=lambda x: x[1])
+    margin = gap / 2
+    tests, plans = {}, []
+    for _, row in table[table["alternative"] == sole].iterrows():
+        shaken = row.get("shaken")
+        if isinstance(shaken, pd.Series):
+            e = equivalence_of_means(row["values"], shaken, margin)
+            sd, seeds, reference = float(shaken.std(ddof=1) / math.sqrt(len(shaken))), None, "the shaken pile"
+        else:
+            e = equivalence_to_theory(row["values"], targets[sole], row["theory_sd"], margin)
+            sd, seeds, reference = float(row["theory_sd"]), calibration_seeds, "the theory"
+        tests[row["start"]] = e
+        doc.number(f"base.near.start_{row['start']:g}", value=e.difference, unit="deg", n=e.n, alternative=sole,
+                   margin_deg=margin, ci90=[e.low, e.high], tost_p_value=e.p_value, within=e.within)
+        if not e.within:
+            plans.append(f"the {_start_label(row['start'])} start: " + close_equivalence(
+                [row["values"]], e.difference, margin, sd, core_s, theory_seeds=seeds, reference=reference))
+    within = sum(e.within for e in tests.values())
+    words = (f", {'and' if not plans else 'but'} within +/- {margin:.2g} deg of it (half its distance to {nearest}) "
+             f"at {within} of {len(tests)} starts (TOST: "
+             + ", ".join(f"{_start_label(s)} p = {e.p_value:.2g}" for s, e in tests.items()) + ")"
+             + (f": tracking {sole} is not settled" if plans else ""))
+    return words, (f"{sole} within +/- {margin:.2g} deg at every start (TOST): " + "; ".join(plans)) if plans else ""
 
 
 def _wall_driven(mat) -> pd.DataFrame:
@@ -353,7 +398,8 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
     regimes with sloped starts are decided as the base is, None where none has them); each start's
     slope and p-values go to the .json summary (`regime[setting].beta_steady_deg.start_S`). A
     regime is decided when every alternative is excluded for every start, or one holds for every
-    start (at least 4 runs a start, the starts not differing) and the others are excluded; until then
+    start (at least 4 runs a start, the starts not differing, each start shown near it:
+    `_near_every_start`) and the others are excluded; until then
     an alternative that holds at every start is not asked to be excluded, and one excluded for some
     starts only asks whether the starts reach one slope (`_starts_apart`); where the starts differ,
     the slope depends on its start within its cycles, and whether the lowest start still climbs
@@ -418,9 +464,15 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
                         else ", " + _close_open_starts(rows, core)) for name, rows in still.items()]
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
+            if decided[-1] and open_:   # one holds, the others excluded: is it shown near each start?
+                near, far = _near_every_start(doc, mat, holds[0], alternatives, by_start, core)
+                decided[-1] = not far
+                words[-1] += f"; {near}"
+                if far:
+                    closes.append(f"{mat['setting']}: {far}")
+                continue
             if decided[-1]:
-                words[-1] += (f"; so {holds[0]} at every start, the others excluded at every start" if open_
-                              else "; so none of them: each excluded at every start")
+                words[-1] += "; so none of them: each excluded at every start"
                 continue
             apart = ("whether its starts reach one slope: fewer than 4 runs a start" if few else
                      _starts_apart(by_start, still, tested, core) if p_agree >= 0.05 else differ[1])
@@ -443,6 +495,39 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
     # one other regime with sloped starts is the question's second; the rest then need none
     return ("; the second friction regime" + ("" if sloped else ", flat starts only") + ": " + "; ".join(words),
             "; ".join(closes + ([] if sloped else unmeasured)), all(decided) if decided else None)
+
+
+def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, core_s: float) -> tuple[str, str]:
+    """An alternative that no start excludes while every start excludes the others is only
+    consistent with the slope; that the slope tracks it takes each start shown within a margin
+    of it (`equivalence_to_theory`, TOST at 5%), the margin half its distance to the nearest other
+    alternative: a slope within it lies nearer to it than to any other. Returns (the words of the
+    verdict, what would close it: "" where every start is within); each start's test goes to the
+    .json summary (`regime[setting].near_<alternative>.start_S`)."""
+    targets = {name: (target, sd) for name, target, sd in alternatives}
+    target, target_sd = targets[sole]
+    if len(targets) < 2:   # no other alternative to set a margin by
+        return f"so {sole} at every start, the only alternative tested", ""
+    nearest, gap = min(((n, abs(t - target)) for n, (t, _) in targets.items() if n != sole), key=lambda x: x[1])
+    margin = gap / 2
+    tests = {s: equivalence_to_theory(v, target, target_sd, margin) for s, v in by_start.items()}
+    for slope, e in tests.items():
+        doc.number(f"regime[{mat['setting']}].near_{sole}.start_{slope:g}", value=e.difference, unit="deg",
+                   n=e.n, margin_deg=margin, ci90=[e.low, e.high], tost_p_value=e.p_value, within=e.within)
+    each = ", ".join(f"{_start_label(s)} {e.difference:+.2g} ({e.low:+.2g} to {e.high:+.2g}, TOST p = {e.p_value:.2g})"
+                     for s, e in tests.items())
+    rule = (f"within +/- {margin:.2g} deg of it, half its distance to {nearest} (each start's mean less {sole}, "
+            f"its 90% interval with {sole}'s uncertainty: {each})")
+    far = {s: e for s, e in tests.items() if not e.within}
+    if not far:
+        return f"so {sole} at every start, {rule}, the others excluded at every start", ""
+    seeds = len(mat.get("phi_values", ())) or None
+    plans = "; ".join(f"the {_start_label(s)} start: " + close_equivalence([by_start[s]], e.difference, margin, target_sd,
+                                                                           core_s, theory_seeds=seeds)
+                      for s, e in far.items())
+    return (f"consistent with {sole} at every start and the others excluded at every start, but shown {rule} at "
+            f"{len(tests) - len(far)} of {len(tests)} starts only: tracking {sole} is not settled",
+            f"{sole} within +/- {margin:.2g} deg at every start (TOST): {plans}")
 
 
 def _starts_apart(by_start: dict, still: dict, tested: dict, core_s: float) -> str:
