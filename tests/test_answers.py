@@ -38,6 +38,25 @@ def test_a_theory_too_uncertain_for_the_difference_is_said_to_need_a_tighter_the
     assert text.startswith("to resolve 3 at the pooled SD 1.4 (2 dof) and the theory's 0.3: ")
 
 
+def test_what_shows_a_mean_near_a_theory_is_runs_or_first_the_calibration_seeds_its_uncertainty_asks_for():
+    from analysis.physics.design import runs_for_equivalence, theory_sd_for_equivalence
+    from analysis.reports.answers import close_equivalence
+
+    groups = [[6.0, 8.0], [7.0, 9.0]]   # pooled SD 1.41
+    n = runs_for_equivalence(np.sqrt(2.0), 0.1, 0.5, 2.0)
+    assert close_equivalence(groups, 0.5, 2.0, 0.1, 3600.0).startswith(
+        f"to show +0.5 within +/- 2 at the pooled SD 1.4 (2 dof) and the theory's 0.1: {n} runs per ensemble")
+    assert close_equivalence(groups, 2.5, 2.0, 0.1, 3600.0).startswith("no number of runs at this difference")
+    # a theory known to 1 deg cannot show 0.5 within 2 deg: its SD must reach `need` first, and from 30
+    # calibration seeds that takes 30 (1 / need)^2 of them; at half `need`, a number of runs
+    need = theory_sd_for_equivalence(0.5, 2.0)
+    text = close_equivalence(groups, 0.5, 2.0, 1.0, 3600.0, theory_seeds=30)
+    runs = runs_for_equivalence(np.sqrt(2.0), need / 2, 0.5, 2.0)
+    assert text.startswith(f"no number of runs: the theory's own uncertainty (1) must shrink below {need:.2g} (about "
+                           f"{int(np.ceil(30 / need ** 2))} calibration seeds against its 30)")
+    assert f"; with {int(np.ceil(30 * 4 / need ** 2))} calibration seeds (the theory's SD {need / 2:.2g}): {runs} runs" in text
+
+
 def test_what_closes_an_exponent_is_the_runs_per_stroke_at_the_spread_of_the_log():
     x = np.repeat([0.005, 0.01, 0.02], 2)
     y = x ** 2 * np.exp(np.tile([-0.2, 0.2], 3))     # log spread: SD 0.283 at each stroke

@@ -334,13 +334,22 @@ def test_the_lid_question_is_settled_by_the_flow_or_the_slope_not_by_another_obs
 
     free = ensemble(1e-3, 9.0, 32.0)
     # the push's failure angle 3 deg lower (resolved), the speed and the slope as without the lid
-    a = answer(ensemble(1e-3, 9.0, 29.0))
+    same = ensemble(1e-3, 9.0, 29.0)
+    a = answer(same)
     assert a.answer.startswith("changes failure angle of the push, not the flow's speed or the slope by a resolved "
                                "amount (convection speed x ")
     assert not a.settled and a.closes.startswith("the speed's ratio: to resolve ")
+    # the intervals straddle no change: what they exclude in the paper's direction is their lower end
+    table = lid_comparison(free, same).set_index("column")
+    assert table.loc["speed", "low"] < 1 < table.loc["speed", "high"]
+    assert (f"; in the paper's direction these intervals exclude a slowing of more than "
+            f"{(1 - table.loc['speed', 'low']) * 100:.0f}%") in a.answer
+    if table.loc["beta_steady_deg", "low"] < 0 < table.loc["beta_steady_deg", "high"]:
+        assert f" and a flattening of more than {-table.loc['beta_steady_deg', 'low']:.2g} deg" in a.answer
     # the speed halved: settled, whatever else changes
     a = answer(ensemble(0.5e-3, 9.0, 29.0))
     assert a.settled and a.answer.startswith("changes convection speed, failure angle of the push (") and a.closes == ""
+    assert "a slowing of more than" not in a.answer   # the interval lies below 1: a resolved slowing
 
 
 def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(tmp_path):

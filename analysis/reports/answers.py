@@ -112,8 +112,15 @@ def close_equivalence(groups, difference: float, margin: float, theory_sd: float
         need = theory_sd_for_equivalence(difference, margin)
         seeds = (f" (about {math.ceil(theory_seeds * (theory_sd / need) ** 2)} calibration seeds against its "
                  f"{theory_seeds})" if theory_seeds and need > 0 else "")
-        return (f"no number of runs: {reference}'s own uncertainty ({theory_sd:.2g}) must shrink below "
+        text = (f"no number of runs: {reference}'s own uncertainty ({theory_sd:.2g}) must shrink below "
                 f"{need:.2g}{seeds} before {difference:+.2g} can be shown within +/- {margin:.2g}")
+        if theory_seeds and need > 0:   # a plan that can be run: the seeds for half the SD it must reach, then runs
+            more_seeds = math.ceil(theory_seeds * (2 * theory_sd / need) ** 2)
+            runs = runs_for_equivalence(sd, need / 2, difference, margin)
+            if runs is not None:
+                text += (f"; with {more_seeds} calibration seeds ({reference}'s SD {need / 2:.2g}): "
+                         + cost(runs, len(groups), core_s_per_run, sum(min(len(g), runs) for g in groups)))
+        return text
     text = (f"to show {difference:+.2g} within +/- {margin:.2g} at the pooled SD {sd:.2g} ({dof} dof) and "
             f"{reference}'s {theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
     halved = runs_for_equivalence(sd, theory_sd / 2, difference, margin) if theory_seeds and theory_sd > 0 else None

@@ -72,6 +72,19 @@ def lid_comparison(free: pd.DataFrame, lid: pd.DataFrame, confidence: float = 0.
     return table
 
 
+def _paper_direction_bounds(tested: pd.DataFrame) -> str:
+    """What the 95% intervals exclude in the direction the paper reports (the lid slowing the
+    flow, flattening the slope) where they straddle no change: 'these intervals exclude a slowing
+    of more than x% and a flattening of more than y deg'; "" where none straddles."""
+    parts = []
+    for r in tested.itertuples():
+        if r.column == "speed" and r.low < 1 < r.high:
+            parts.append(f"a slowing of more than {(1 - r.low) * 100:.0f}%")
+        elif r.column == "beta_steady_deg" and r.low < 0 < r.high:
+            parts.append(f"a flattening of more than {-r.low:.2g} deg")
+    return ("in the paper's direction these intervals exclude " + " and ".join(parts)) if parts else ""
+
+
 def _lid_answer(doc: "Doc", kg: float, table: pd.DataFrame, core_s_per_run: float) -> None:
     """Question 5's row of the answers for one lid mass: settled where what the question asks of,
     the convection speed or the steady slope, changes with the lid over all the table's tests (Holm
@@ -84,6 +97,7 @@ def _lid_answer(doc: "Doc", kg: float, table: pd.DataFrame, core_s_per_run: floa
     asked = changed[changed["column"].isin(QUESTION_OBSERVABLES)]
     words = "; ".join(f"{r.observable} {'x %.2f (%.2f to %.2f)' % (r.effect, r.low, r.high) if r.as_ratio else '%+.2g (%.2g to %.2g)' % (r.effect, r.low, r.high)}"
                       for r in tested.itertuples() if r.column in QUESTION_OBSERVABLES)
+    bounds = _paper_direction_bounds(tested)
     closes = ""
     speed = tested[tested["column"] == "speed"]
     if asked.empty and len(speed):
@@ -93,7 +107,7 @@ def _lid_answer(doc: "Doc", kg: float, table: pd.DataFrame, core_s_per_run: floa
     doc.answer(Answer(f"5. The lid ({kg * 1e3:g} g): does it slow the flow and flatten the slope?",
                       (f"changes {', '.join(changed['observable'])}" if len(changed) else "no change resolved")
                       + (", not the flow's speed or the slope by a resolved amount" if len(changed) and asked.empty
-                         else "") + f" ({words}, 95%)",
+                         else "") + f" ({words}, 95%)" + (f"; {bounds}" if bounds else ""),
                       f"Welch's t per observable, Holm over the table's {len(tested)} tests; n = "
                       f"{len(speed.iloc[0]['lid']) if len(speed) else '?'} with the lid, "
                       f"{len(speed.iloc[0]['free']) if len(speed) else '?'} free", not asked.empty, closes))
