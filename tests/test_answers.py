@@ -155,13 +155,14 @@ def test_an_alternative_no_start_excludes_settles_the_slope_question_only_when_e
     e = equivalence_to_theory([8.9, 9.1, 9.0], 9.0, 0.2, 3.0)
     assert a.settled and e.within
     assert (f"consistent with beta_cyclic (9.0 deg), with no other tested, and within +/- 3 deg of it (half its "
-            f"distance to phi (15.0 deg)) at 2 of 2 starts (TOST: flat p = {e.p_value:.2g}, 20 deg p = ") in a.answer
+            f"distance to phi (15.0 deg)) at 2 of 2 starts (flat {e.difference:+.2g} ({e.low:+.2g} to {e.high:+.2g}, "
+            f"TOST p = {e.p_value:.2g}), 20 deg ") in a.answer
     # beta_cyclic known to 1.5 deg only: no start excludes it, phi is excluded at both, yet the 90% interval
     # of each start's difference (t on 2 dof with the theory's 1.5 in quadrature) reaches past 3 deg
     a = _answer_with_a_shaken_pile(tmp_path, starts, beta_cyclic_sd=1.5)
     e = equivalence_to_theory([8.9, 9.1, 9.0], 9.0, 1.5, 3.0)
     assert not e.within and e.high > 3.0
-    assert not a.settled and "at 0 of 2 starts (TOST: flat p = " in a.answer and "tracking beta_cyclic (9.0 deg) is not settled" in a.answer
+    assert not a.settled and "at 0 of 2 starts (flat " in a.answer and "tracking beta_cyclic (9.0 deg) is not settled" in a.answer
     assert "beta_cyclic (9.0 deg) within +/- 3 deg at every start (TOST): the flat start: no number of runs: the theory's " \
            "own uncertainty (1.5) must shrink below" in a.closes
 

@@ -316,8 +316,7 @@ def _base_near_every_start(doc: "Doc", table: pd.DataFrame, sole: str, core_s: f
         return float(np.mean(shaken)) if isinstance(shaken, pd.Series) else float(row["values"].mean() - row["difference"])
 
     targets = {name: centre(g) for name, g in table.groupby("alternative", sort=False)}
-    nearest, gap = min(((n, abs(t - targets[sole])) for n, t in targets.items() if n != sole), key=lambda x: x[1])
-    margin = gap / 2
+    nearest, margin = _nearest(sole, targets)
     tests, plans = {}, []
     for _, row in table[table["alternative"] == sole].iterrows():
         shaken = row.get("shaken")
@@ -328,15 +327,12 @@ def _base_near_every_start(doc: "Doc", table: pd.DataFrame, sole: str, core_s: f
             e = equivalence_to_theory(row["values"], targets[sole], row["theory_sd"], margin)
             sd, seeds, reference = float(row["theory_sd"]), calibration_seeds, "the theory"
         tests[row["start"]] = e
-        doc.number(f"base.near.start_{row['start']:g}", value=e.difference, unit="deg", n=e.n, alternative=sole,
-                   margin_deg=margin, ci90=[e.low, e.high], tost_p_value=e.p_value, within=e.within)
         if not e.within:
             plans.append(f"the {_start_label(row['start'])} start: " + close_equivalence(
                 [row["values"]], e.difference, margin, sd, core_s, theory_seeds=seeds, reference=reference))
-    within = sum(e.within for e in tests.values())
+    _record_near(doc, "base.near", tests, alternative=sole)
     words = (f", {'and' if not plans else 'but'} within +/- {margin:.2g} deg of it (half its distance to {nearest}) "
-             f"at {within} of {len(tests)} starts (TOST: "
-             + ", ".join(f"{_start_label(s)} p = {e.p_value:.2g}" for s, e in tests.items()) + ")"
+             f"at {sum(e.within for e in tests.values())} of {len(tests)} starts ({_each_start(tests)})"
              + (f": tracking {sole} is not settled" if plans else ""))
     return words, (f"{sole} within +/- {margin:.2g} deg at every start (TOST): " + "; ".join(plans)) if plans else ""
 
@@ -508,16 +504,11 @@ def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, 
     target, target_sd = targets[sole]
     if len(targets) < 2:   # no other alternative to set a margin by
         return f"so {sole} at every start, the only alternative tested", ""
-    nearest, gap = min(((n, abs(t - target)) for n, (t, _) in targets.items() if n != sole), key=lambda x: x[1])
-    margin = gap / 2
+    nearest, margin = _nearest(sole, {name: t for name, (t, _) in targets.items()})
     tests = {s: equivalence_to_theory(v, target, target_sd, margin) for s, v in by_start.items()}
-    for slope, e in tests.items():
-        doc.number(f"regime[{mat['setting']}].near_{sole}.start_{slope:g}", value=e.difference, unit="deg",
-                   n=e.n, margin_deg=margin, ci90=[e.low, e.high], tost_p_value=e.p_value, within=e.within)
-    each = ", ".join(f"{_start_label(s)} {e.difference:+.2g} ({e.low:+.2g} to {e.high:+.2g}, TOST p = {e.p_value:.2g})"
-                     for s, e in tests.items())
+    _record_near(doc, f"regime[{mat['setting']}].near_{sole}", tests)
     rule = (f"within +/- {margin:.2g} deg of it, half its distance to {nearest} (each start's mean less {sole}, "
-            f"its 90% interval with {sole}'s uncertainty: {each})")
+            f"its 90% interval with {sole}'s uncertainty: {_each_start(tests)})")
     far = {s: e for s, e in tests.items() if not e.within}
     if not far:
         return f"so {sole} at every start, {rule}, the others excluded at every start", ""
@@ -528,6 +519,26 @@ def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, 
     return (f"consistent with {sole} at every start and the others excluded at every start, but shown {rule} at "
             f"{len(tests) - len(far)} of {len(tests)} starts only: tracking {sole} is not settled",
             f"{sole} within +/- {margin:.2g} deg at every start (TOST): {plans}")
+
+
+def _nearest(sole: str, targets: dict) -> tuple[str, float]:
+    """The alternative nearest to `sole` among `targets` (name: deg) and half the distance to it:
+    the margin within which a slope lies nearer to `sole` than to any other alternative."""
+    nearest = min((n for n in targets if n != sole), key=lambda n: abs(targets[n] - targets[sole]))
+    return nearest, abs(targets[nearest] - targets[sole]) / 2
+
+
+def _each_start(tests: dict) -> str:
+    """Each start's TOST in words: 'flat -1.5 (-3 to -0.01, TOST p = 0.36), ...'."""
+    return ", ".join(f"{_start_label(s)} {e.difference:+.2g} ({e.low:+.2g} to {e.high:+.2g}, TOST p = {e.p_value:.2g})"
+                     for s, e in tests.items())
+
+
+def _record_near(doc: "Doc", key: str, tests: dict, **extra) -> None:
+    """Each start's TOST to the .json summary, `<key>.start_S`."""
+    for slope, e in tests.items():
+        doc.number(f"{key}.start_{slope:g}", value=e.difference, unit="deg", n=e.n, margin_deg=e.margin,
+                   ci90=[e.low, e.high], tost_p_value=e.p_value, within=e.within, **extra)
 
 
 def _starts_apart(by_start: dict, still: dict, tested: dict, core_s: float) -> str:
