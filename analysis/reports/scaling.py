@@ -38,10 +38,11 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
                "Convection speed and roll flux against stroke (ensemble mean +/- Student-t 95%), and the "
                "diffusion coefficient against the convection speed, one point per run (steady windows)", sweep)
     h0 = float(sweep["h0_nominal_m"].iloc[0])
-    doc.table(["x0 (mm)", "x0/h0", "runs", "speed (mm/cycle)", "speed / x0", "|drift u| / speed",
+    window = sweep.groupby("amplitude_m")[["steady_from_cycle", "n_cycles"]].median()
+    doc.table(["x0 (mm)", "x0/h0", "runs", "steady window (cycles, median)", "speed (mm/cycle)", "speed / x0", "|drift u| / speed",
                "roll flux (mm^2/cycle)", "D_xx (mm^2/cycle)", "steady beta (deg)", "phi from cycle 0 (deg)"],
               [[f"{r.amplitude_m * 1e3:g}", f"{r.amplitude_m / h0:.3f}", int(r.n),
-                f"{r.speed * 1e3:.3g} +/- {r.speed_ci * 1e3:.2g}", f"{r.speed / r.amplitude_m:.3g}",
+                "{:g}-{:g}".format(*window.loc[r.amplitude_m]), f"{r.speed * 1e3:.3g} +/- {r.speed_ci * 1e3:.2g}", f"{r.speed / r.amplitude_m:.3g}",
                 f"{r.drift_share:.2f}", f"{r.roll_flux * 1e6:.3g} +/- {r.roll_flux_ci * 1e6:.2g}",
                 f"{r.D_xx * 1e6:.3g} +/- {r.D_xx_ci * 1e6:.2g}",
                 f"{r.beta_steady_deg:.1f} +/- {r.beta_steady_deg_ci:.1f}",
@@ -52,7 +53,9 @@ def scaling_section(doc: "Doc", ctx: Context) -> None:
           "pull of each stroke. A small stroke's first push does not reach full passive failure, "
           "so its force ratio gives a smaller phi: the calibration of section 1 uses the largest "
           "stroke. The steady slope is measured over the steady window whether or not the slope "
-          "has stopped rising: compare strokes over runs of the same length.")
+          "has stopped rising. Each stroke's window is its runs' last half: where a stroke's runs are asked "
+          "to run longer (`bulldozer.min_cycles`), its window lies later, past a transient that would "
+          "otherwise count in its speed.")
     if creeping:
         doc.p(f"At x0 = {', '.join(f'{a * 1e3:g}' for a in creeping)} mm the mean flow of the steady window "
               f"is mostly a drift of the whole pile (|drift u| above {DRIFT_SHARE:g} of the speed): the "
