@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InvalidInput
-from .scene import stated_of
+from .scene import STEADY_WINDOW_CYCLES, stated_of
 from .runfolder import (
     CHECKPOINT_GLOB,
     CHECKPOINT_TMP,
@@ -105,6 +105,20 @@ def stopped_as_asked(steady: dict | None, bulldozer) -> bool:
     steady = steady or {}
     return bool(bulldozer.until_steady and steady.get("stopped") and steady.get("max_cycles") == bulldozer.cycles
                 and steady.get("min_cycles") == bulldozer.min_cycles)
+
+
+def on_the_way(steady: dict | None, cycles: int, bulldozer) -> bool:
+    """Whether a finished run of `cycles` (its `until_steady` record `steady`, None for a fixed
+    length) ends no later than this scene's run could have stopped, so that extending it is that
+    run: under an until-steady scene, its steady checks began no later (`min_cycles`) over the same
+    window, or, run to a fixed length, it ends before the scene's first check (`min_cycles`). A run
+    forced past a check this scene makes would stand for a later stop than the scene's."""
+    if not bulldozer.until_steady:
+        return cycles <= bulldozer.cycles
+    if not steady:
+        return cycles <= (bulldozer.min_cycles or 0)
+    window = bulldozer.steady_window_cycles or STEADY_WINDOW_CYCLES
+    return (steady.get("min_cycles") or 0) <= (bulldozer.min_cycles or 0) and steady.get("window_cycles") == window
 
 
 def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool = False) -> Plan:

@@ -294,3 +294,34 @@ def test_a_selected_run_takes_no_folder_or_record_of_a_run_left_out_of_the_selec
     again = load_study(tmp_path / "s.toml")
     assert adopt_earlier_ids(again, root) == [(short.id, longer.id)]
     assert drop_superseded(again, [longer], root) == [rec]
+
+
+def test_a_run_asking_for_an_earlier_stop_does_not_take_a_folder_forced_past_it(tmp_path, tiny_dict):
+    from liggghts_driver.study.adopt import adopt_earlier_ids
+    from liggghts_driver.study.results import is_extendable
+
+    write_scene(tmp_path / "tiny.toml", tiny_dict)
+    spec = {"bulldozer.cycles": [12], "bulldozer.until_steady": [True], "bulldozer.steady_window_cycles": [4]}
+    (late,) = load_study(write_study(tmp_path / "s.toml", grid={**spec, "bulldozer.min_cycles": [9]})).runs
+    root = tmp_path / "runs"
+    # the run with its checks from cycle 9 on, steady there: 9 cycles done
+    scene = late.scene.to_dict()
+    scene["bulldozer"]["cycles"] = 9
+    steady = {"stopped": "steady", "max_cycles": 12, "min_cycles": 9, "window_cycles": 4, "checks": []}
+    manifest = {"status": "done", "scene": scene, "scene_sha256": "x", "ended": "t", "wall_s": 1.0,
+                "until_steady": steady}
+    folder = load_study(tmp_path / "s.toml").directory(root) / late.id
+    folder.mkdir(parents=True)
+    write_manifest(folder, manifest)
+    # the same study without min_cycles checks from cycle 5 on and could have stopped there: the folder
+    # that ran to 9 unchecked is not its run, so it is neither extended nor renamed to it
+    (early,) = load_study(write_study(tmp_path / "s.toml", grid=spec)).runs
+    assert not is_extendable(manifest, early.scene)
+    assert adopt_earlier_ids(load_study(tmp_path / "s.toml"), root) == [] and folder.is_dir()
+    assert not (folder.parent / early.id).exists()
+    # a later first check than the folder's is on its way: the folder is extended, as before
+    (later,) = load_study(write_study(tmp_path / "s.toml", grid={**spec, "bulldozer.min_cycles": [11]})).runs
+    assert is_extendable(manifest, later.scene)
+    assert adopt_earlier_ids(load_study(tmp_path / "s.toml"), root) == [(late.id, later.id)]
+    # so is a folder that checked from the same cycle under another window only if the window agrees
+    assert not is_extendable({**manifest, "until_steady": {**steady, "window_cycles": 6}}, later.scene)
