@@ -223,9 +223,9 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     assert per_setting[(0.005, 0.0)] == per_setting[(0.01, 0.0)] == 7
     assert per_setting[(0.015, 0.0)] == per_setting[(0.02, 0.0)] == 16
     # the 5 mm stroke, still creeping when its slope first read steady, is read over cycles 40-81, the
-    # 10 mm one past its transient over 30-61; the larger strokes from their first steady check on
+    # 10 mm one past its transient over 20-41; the larger strokes from their first steady check on
     assert {s.bulldozer.min_cycles for s in scenes if s.bulldozer.amplitude_m == 0.005} == {81}
-    assert {s.bulldozer.min_cycles for s in scenes if s.bulldozer.amplitude_m == 0.01} == {61}
+    assert {s.bulldozer.min_cycles for s in scenes if s.bulldozer.amplitude_m == 0.01} == {41}
     assert {s.bulldozer.min_cycles for s in scenes if s.bulldozer.amplitude_m == 0.015} == {None}
     # the rough face near the edge of the domain of the cyclic solution: rolling 0.6 (stated from the
     # demo pile's calibration, 2 phi + phi_w = 94; this pile's own says 85) and 0.9 (stated 90.6)
