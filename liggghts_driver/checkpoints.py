@@ -110,11 +110,14 @@ def stopped_as_asked(steady: dict | None, bulldozer) -> bool:
 def on_the_way(steady: dict | None, cycles: int, bulldozer) -> bool:
     """Whether a finished run of `cycles` (its `until_steady` record `steady`, None for a fixed
     length) ends no later than this scene's run could have stopped, so that extending it is that
-    run: under an until-steady scene, its steady checks began no later (`min_cycles`) over the same
-    window, or, run to a fixed length, it ends before the scene's first check (`min_cycles`). A run
-    forced past a check this scene makes would stand for a later stop than the scene's."""
+    run: within the scene's cycles, and under an until-steady scene with its steady checks begun no
+    later (`min_cycles`) over the same window, or, run to a fixed length, ending before the scene's
+    first check (`min_cycles`). A run forced past a check this scene makes would stand for a later
+    stop than the scene's."""
+    if cycles > bulldozer.cycles:
+        return False
     if not bulldozer.until_steady:
-        return cycles <= bulldozer.cycles
+        return True
     if not steady:
         return cycles <= (bulldozer.min_cycles or 0)
     window = bulldozer.steady_window_cycles or STEADY_WINDOW_CYCLES

@@ -161,8 +161,8 @@ def runs_for_equivalence(sd: float, theory_sd: float, difference: float, margin:
         return None
 
     def one_sided(nc, dof):
-        crit = stats.norm.ppf(1 - alpha) if dof is None else stats.t.ppf(1 - alpha, dof)
-        p = stats.norm.sf(crit - nc) if dof is None else stats.nct.sf(crit, dof, nc)
+        crit = stats.t.ppf(1 - alpha, dof)
+        p = stats.nct.sf(crit, dof, nc)
         return float(p) if np.isfinite(p) else float(stats.norm.sf(crit - nc))   # scipy's far-tail NaN
 
     def tost_power(scale, dof):

@@ -72,15 +72,14 @@ def is_recorded(run, record: dict | None) -> bool:
 
 def is_extendable(manifest: dict | None, scene) -> bool:
     """Whether a run folder's manifest is a finished run of `scene` but for where it stops
-    (`checkpoints.RUN_LENGTH_KEYS`), of fewer cycles than `scene` allows, not past a stop it could
-    make (`checkpoints.on_the_way`) and not a stop it asks for: a run `scene` goes on from rather
+    (`checkpoints.RUN_LENGTH_KEYS`), within the cycles `scene` allows and not past a stop it could
+    make (`checkpoints.on_the_way`), and not a stop it asks for: a run `scene` goes on from rather
     than one it stands for."""
     m = manifest or {}
     stated = stated_of(m.get("scene"))
     cycles = ((m.get("scene") or {}).get("bulldozer") or {}).get("cycles")
     return (m.get("status") == "done" and stated is not None and isinstance(cycles, int)
-            and cycles <= scene.bulldozer.cycles and same_but_length(stated, scene.stated())
-            and on_the_way(m.get("until_steady"), cycles, scene.bulldozer)
+            and same_but_length(stated, scene.stated()) and on_the_way(m.get("until_steady"), cycles, scene.bulldozer)
             and not done_for(m, scene))
 
 
