@@ -21,6 +21,7 @@ from analysis.physics.statistics import t_interval
 from ..errors import EmbankmentError
 from ..runner import run_scene
 from ..scene import Scene, apply_overrides, scene_from_dict
+from ..study.results import core_s_all_attempts
 from .postprocess import ingest_folder
 
 
@@ -36,9 +37,10 @@ def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool |
     for k in range(seeds):
         s = _variant(scene, **{"model.seed": scene.model.seed + k})
         folder = Path(out_dir) / f"seed{s.model.seed}"
-        run_scene(s, folder, progress=progress)
+        manifest = run_scene(s, folder, progress=progress)
         try:
-            rows.append(measure(load(ingest_folder(folder))))
+            # each seed's core-seconds (every attempt) cost the seeds a report asks for
+            rows.append({**measure(load(ingest_folder(folder))), "core_s": core_s_all_attempts(manifest)})
         except (AnalysisError, ValueError) as exc:  # e.g. a force ratio no wedge gives: keep the others
             failed.append({"seed": s.model.seed, "folder": str(folder), "reason": str(exc)})
     if not rows:
