@@ -54,7 +54,11 @@ def test_what_shows_a_mean_near_a_theory_is_runs_or_first_the_calibration_seeds_
     runs = runs_for_equivalence(np.sqrt(2.0), need / 2, 0.5, 2.0)
     assert text.startswith(f"no number of runs: the theory's own uncertainty (1) must shrink below {need:.2g} (about "
                            f"{int(np.ceil(30 / need ** 2))} calibration seeds against its 30)")
-    assert f"; with {int(np.ceil(30 * 4 / need ** 2))} calibration seeds (the theory's SD {need / 2:.2g}): {runs} runs" in text
+    seeds = int(np.ceil(30 * 4 / need ** 2))
+    assert f"; with {seeds} calibration seeds ({seeds - 30} more), the theory's SD {need / 2:.2g}: {runs} runs" in text
+    # each seed's cost, where known, prices the seeds asked for
+    priced = close_equivalence(groups, 0.5, 2.0, 1.0, 3600.0, theory_seeds=30, core_s_per_seed=360.0)
+    assert f"({seeds - 30} more, about {(seeds - 30) * 0.1:.2g} core-hours)" in priced
 
 
 def test_what_closes_an_exponent_is_the_runs_per_stroke_at_the_spread_of_the_log():

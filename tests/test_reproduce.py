@@ -366,7 +366,7 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
                                                     'name = "reproduce-reduced"\ncalibration = "pile-calibration"'))
     study = load_study(tmp_path / "own.toml")
     assert study.calibration == "pile-calibration" and load_study(REDUCED).calibration is None
-    assert calibration_phi(load_study(REDUCED), tmp_path) == ({}, {}, "")
+    assert calibration_phi(load_study(REDUCED), tmp_path) == ({}, {}, {}, "")
     with pytest.raises(FileNotFoundError, match="pile-calibration.*holds no seeds-"):
         calibration_phi(study, tmp_path)
     folder = tmp_path / "results" / "pile-calibration"
@@ -378,11 +378,12 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
              "bulldozer": {"rough_face": True}}
     forces = [(8.0, 0.25), (10.0, 0.22)]
     (folder / "seeds-rough-1-2.json").write_text(json.dumps({"scene": rough, "runs": [
-        {"phi_from_ratio_deg": 25.0, "P_passive_rel": 8.0, "P_active_rel": 0.25},
-        {"phi_from_ratio_deg": 27.0, "P_passive_rel": 10.0, "P_active_rel": 0.22}]}))
-    phi, pairs, source = calibration_phi(study, tmp_path)
+        {"phi_from_ratio_deg": 25.0, "P_passive_rel": 8.0, "P_active_rel": 0.25, "core_s": 100.0},
+        {"phi_from_ratio_deg": 27.0, "P_passive_rel": 10.0, "P_active_rel": 0.22, "core_s": 140.0}]}))
+    phi, pairs, seed_core_s, source = calibration_phi(study, tmp_path)
     assert phi == {None: (14.0, 16.0, 15.0), (42.0, 42.0, 0.6, True): (25.0, 27.0)}
     assert pairs == {None: (), (42.0, 42.0, 0.6, True): tuple(forces)}   # the base's files carry no forces
+    assert seed_core_s == {None: (), (42.0, 42.0, 0.6, True): (100.0, 140.0)}   # only the seeds that record theirs
     assert source.endswith("results/pile-calibration")
 
     from analysis.reports.context import calibrate
@@ -392,13 +393,15 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
                         "wall_friction_deg": [10.0, 10.0, 42.0, 42.0, 10.0, 10.0],
                         "calib_phi_from_ratio_deg": [13.0, 13.5, 22.0, 23.0, 30.0, 31.0]})
     ref["calib_P_passive_rel"], ref["calib_P_active_rel"] = [2.0, 2.1, 7.0, 7.5, 3.0, 3.3], [0.5, 0.55, 0.3, 0.3, 0.4, 0.35]
-    mats = calibrate(ref, phi, source, pairs)
+    mats = calibrate(ref, phi, source, pairs, seed_core_s)
     assert [list(m["phi_values"]) for m in mats.values()] == [[14.0, 16.0, 15.0], [25.0, 27.0], [30.0, 31.0]]
     assert [m["source"] for m in mats.values()][1:] == [source, "the first cycle of these runs"]
     # the joint fit from the same seeds as phi: the calibration's forces, else the runs' first cycles
     from analysis.physics.calibration import fit_angles
     base, rough_mat, strong = mats.values()
     assert base["joint"] is None   # its seeds carry no forces
+    # a seed's cost is the median of those that record one, and unknown where none does
+    assert rough_mat["seed_core_s"] == 120.0 and np.isnan(base["seed_core_s"]) and np.isnan(strong["seed_core_s"])
     assert rough_mat["joint"]["phi_deg"] == pytest.approx(fit_angles([8.0, 10.0], [0.25, 0.22])["phi_deg"])
     assert strong["joint"]["phi_deg"] == pytest.approx(fit_angles([3.0, 3.3], [0.4, 0.35])["phi_deg"])
     (tmp_path / "bad.toml").write_text(text.replace('name = "reproduce-reduced"', 'name = "x"\ncalibration = "../up"'))

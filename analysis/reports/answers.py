@@ -92,14 +92,22 @@ def close_against_theory(groups, delta: float, theory_sd: float, core_s_per_run:
             f"{theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
 
 
+def _seeds(seeds: int, have: int, core_s_per_seed: float) -> str:
+    """'n calibration seeds (k more, about h core-hours)'."""
+    hours = (seeds - have) * core_s_per_seed / 3600
+    return (f"{seeds} calibration seeds ({seeds - have} more"
+            + (f", about {_hours(hours)} core-hours)" if np.isfinite(hours) else ")"))
+
+
 def close_equivalence(groups, difference: float, margin: float, theory_sd: float, core_s_per_run: float, *,
-                      theory_seeds: int | None = None, reference: str = "the theory") -> str:
+                      theory_seeds: int | None = None, core_s_per_seed: float = float("nan"),
+                      reference: str = "the theory") -> str:
     """Runs per ensemble (each of `groups`, the ensembles whose means lie `difference` from one
     theory value of standard uncertainty `theory_sd`) for the TOST to show that difference within
     +/- `margin`; or why none do: a difference at or beyond the margin, or a theory too uncertain,
-    with the calibration seeds (`theory_seeds` made so far, its SD shrinking as 1/sqrt(seeds)) that
-    would bring its uncertainty down far enough. `reference` names the value (an ensemble's mean
-    taken at its standard error, say) in the words."""
+    with the calibration seeds (`theory_seeds` made so far, its SD shrinking as 1/sqrt(seeds), each
+    costing `core_s_per_seed`) that would bring its uncertainty down far enough. `reference` names
+    the value (an ensemble's mean taken at its standard error, say) in the words."""
     groups = [_finite(g) for g in groups]
     sd, dof = pooled_sd(groups)
     if not (np.isfinite(sd) and sd > 0 and np.isfinite(difference)):
@@ -118,15 +126,16 @@ def close_equivalence(groups, difference: float, margin: float, theory_sd: float
             more_seeds = math.ceil(theory_seeds * (2 * theory_sd / need) ** 2)
             runs = runs_for_equivalence(sd, need / 2, difference, margin)
             if runs is not None:
-                text += (f"; with {more_seeds} calibration seeds ({reference}'s SD {need / 2:.2g}): "
+                text += (f"; with {_seeds(more_seeds, theory_seeds, core_s_per_seed)}, {reference}'s SD "
+                         f"{need / 2:.2g}: "
                          + cost(runs, len(groups), core_s_per_run, sum(min(len(g), runs) for g in groups)))
         return text
     text = (f"to show {difference:+.2g} within +/- {margin:.2g} at the pooled SD {sd:.2g} ({dof} dof) and "
             f"{reference}'s {theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
     halved = runs_for_equivalence(sd, theory_sd / 2, difference, margin) if theory_seeds and theory_sd > 0 else None
     if halved is not None and n > 10 * max(map(len, groups)):   # the theory's uncertainty is what costs runs
-        text += (f"; with 4 times the calibration seeds ({4 * theory_seeds}, {reference}'s SD halved), "
-                 f"{halved} runs per ensemble")
+        text += (f"; with {_seeds(4 * theory_seeds, theory_seeds, core_s_per_seed)}, {reference}'s SD "
+                 f"halved: {halved} runs per ensemble")
     return text
 
 

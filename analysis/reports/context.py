@@ -37,6 +37,8 @@ class Measured:
     calibration_phi_deg: dict = field(default_factory=dict)
     # the same seeds' normalised forces, (P_passive_rel, P_active_rel) pairs by material alike
     calibration_forces: dict = field(default_factory=dict)
+    # the core-seconds of the seeds that record theirs, by material alike
+    calibration_core_s: dict = field(default_factory=dict)
     calibration_source: str = ""
     # the base pile shaken in its box (the vibrated angle of repose), one row a run: seed,
     # beta_initial_deg, beta_steady_deg, speed (m per cycle); and their folder
@@ -63,7 +65,7 @@ class Context:
         runs = m.runs
         ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
         return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source,
-                                                                 m.calibration_forces),
+                                                                 m.calibration_forces, m.calibration_core_s),
                    m.per_cycle, m.analyses, m.repose, m.repose_source)
 
     @property
@@ -87,7 +89,7 @@ def _beta_cyclic_sd(phi, phi_w, phi_se, theory) -> float:
 
 
 def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibration_source: str = "",
-              calibration_forces: dict | None = None) -> dict:
+              calibration_forces: dict | None = None, calibration_core_s: dict | None = None) -> dict:
     """Per material: phi from the first cycle of its flat, free runs at the reference stroke
     (mean, SE and the seeds' values; `runs`, and `starts` its free runs of every initial slope),
     phi_w the contact wall friction, Coulomb's prediction and the uncertainty of beta_cyclic
@@ -96,8 +98,10 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
     `calibration_source`), they replace the runs' first cycles: more seeds of the same measurement,
     made apart from the runs. `joint` is the joint fit of phi and phi_w to the same seeds' forces
     (`calibration_forces`, or the runs' first cycles; `analysis.physics.calibration.fit_angles`),
-    None with fewer than 2 seeds."""
+    None with fewer than 2 seeds. `seed_core_s` is the median core-seconds of a calibration seed
+    (`calibration_core_s`: NaN where none records it), the cost of the seeds a plan asks for."""
     out, calibration, forces = {}, calibration_phi_deg or {}, calibration_forces or {}
+    seed_costs = calibration_core_s or {}
     free = ref[ref["lid_kg"] == 0]
     every_start = dict(list(free.groupby("material", sort=False)))
     flat = free[free["initial_slope_deg"] == 0]
@@ -111,6 +115,7 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
         else:
             cols = [c for c in ("calib_P_passive_rel", "calib_P_active_rel") if c in g]
             pairs = list(g[cols].dropna().itertuples(index=False, name=None)) if len(cols) == 2 else []
+        costs = seed_costs.get(material, ()) + (seed_costs.get(None, ()) if is_base else ())
         phi_w = float(g["wall_friction_deg"].iloc[0])
         mean_phi = float(phi.mean()) if len(phi) else float("nan")
         theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None
@@ -118,7 +123,7 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
             "is_base": is_base, "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
             "phi_values": phi.to_numpy(), "runs": g, "starts": every_start[material], "theory": theory,
             "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory),
-            "joint": _joint(pairs),
+            "joint": _joint(pairs), "seed_core_s": float(np.median(costs)) if costs else float("nan"),
             "source": calibration_source if own else "the first cycle of these runs"}
     return out
 

@@ -274,8 +274,7 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
     if apart:
         closes.append(f"whether the starts reach one slope: they differ (p = {p_agree:.2g}), so {holds[0]} holds start "
                       "by start only; more runs per start")
-    seeds = len((ctx.base or {}).get("phi_values", ())) or None
-    near, far = (_base_near_every_start(doc, table, holds[0], core, seeds) if one and not apart and n_alt > 1
+    near, far = (_base_near_every_start(doc, table, holds[0], core, ctx.base or {}) if one and not apart and n_alt > 1
                  else ("", ""))
     if far:
         closes.append(far)
@@ -305,10 +304,11 @@ def _slope_answer(doc: "Doc", ctx: Context, starts: pd.DataFrame, tests: list) -
 
 
 def _base_near_every_start(doc: "Doc", table: pd.DataFrame, sole: str, core_s: float,
-                           calibration_seeds: int | None) -> tuple[str, str]:
+                           base: dict) -> tuple[str, str]:
     """The base's counterpart of `_near_every_start`: each start's slope within half the distance
     from the alternative `sole` to the nearest other one (TOST at 5%; against the shaken pile the
-    two-sample one, Welch's t). Returns (the words after "consistent with X, with no other tested",
+    two-sample one, Welch's t); `base` is the base material's calibration (`context.calibrate`),
+    whose seeds a plan may ask more of. Returns (the words after "consistent with X, with no other tested",
     what would close it: "" where every start is within)."""
     def centre(g):
         row = g.iloc[0]
@@ -325,11 +325,12 @@ def _base_near_every_start(doc: "Doc", table: pd.DataFrame, sole: str, core_s: f
             sd, seeds, reference = float(shaken.std(ddof=1) / math.sqrt(len(shaken))), None, "the shaken pile"
         else:
             e = equivalence_to_theory(row["values"], targets[sole], row["theory_sd"], margin)
-            sd, seeds, reference = float(row["theory_sd"]), calibration_seeds, "the theory"
+            sd, seeds, reference = float(row["theory_sd"]), len(base.get("phi_values", ())) or None, "the theory"
         tests[row["start"]] = e
         if not e.within:
             plans.append(f"the {_start_label(row['start'])} start: " + close_equivalence(
-                [row["values"]], e.difference, margin, sd, core_s, theory_seeds=seeds, reference=reference))
+                [row["values"]], e.difference, margin, sd, core_s, theory_seeds=seeds,
+                core_s_per_seed=base.get("seed_core_s", math.nan), reference=reference))
     _record_near(doc, "base.near", tests, alternative=sole)
     words = (f", {'and' if not plans else 'but'} within +/- {margin:.2g} deg of it (half its distance to {nearest}) "
              f"at {sum(e.within for e in tests.values())} of {len(tests)} starts ({_each_start(tests)})"
@@ -514,7 +515,8 @@ def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, 
         return f"so {sole} at every start, {rule}, the others excluded at every start", ""
     seeds = len(mat.get("phi_values", ())) or None
     plans = "; ".join(f"the {_start_label(s)} start: " + close_equivalence([by_start[s]], e.difference, margin, target_sd,
-                                                                           core_s, theory_seeds=seeds)
+                                                                           core_s, theory_seeds=seeds,
+                                                                           core_s_per_seed=mat.get("seed_core_s", math.nan))
                       for s, e in far.items())
     return (f"consistent with {sole} at every start and the others excluded at every start, but shown {rule} at "
             f"{len(tests) - len(far)} of {len(tests)} starts only: tracking {sole} is not settled",

@@ -159,14 +159,15 @@ def collect(study: Study, root=DEFAULT_ROOT):
                     calibration_forces=forces, calibration_source=source, repose=repose, repose_source=repose_source)
 
 
-def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, str]:
+def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, str]:
     """phi (deg) of each seed of the study's own calibrations (`calibration` in the study file:
     `<root>/results/<name>/seeds-*.json`, written by `embankment calibrate --json`) by the material
     they calibrate (`material_of` their `scene`; None for a file without one: the base pile's); the
     seeds' forces (P_passive_rel, P_active_rel) by material alike, for the joint fit of phi and
-    phi_w; and where they were read from. ({}, {}, "") for a study without one."""
+    phi_w; the core-seconds of the seeds that record theirs, by material alike; and where they were
+    read from. ({}, {}, {}, "") for a study without one."""
     if study.calibration is None:
-        return {}, {}, ""
+        return {}, {}, {}, ""
     folder = Path(root) / RESULTS_DIR / study.calibration
     files = sorted(folder.glob("seeds-*.json"))
     if not files:
@@ -174,6 +175,7 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, str]:
                                 "which holds no seeds-*.json (embankment calibrate ... --json)")
     phi: dict = {}
     forces: dict = {}
+    core_s: dict = {}
     for f in files:
         data = json.loads(f.read_text())
         key = material_of(data["scene"]) if "scene" in data else None
@@ -182,7 +184,8 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, str]:
         forces[key] = forces.get(key, ()) + tuple((float(r["P_passive_rel"]), float(r["P_active_rel"]))
                                                   for r in data["runs"]
                                                   if r.get("P_passive_rel") is not None and r.get("P_active_rel") is not None)
-    return phi, forces, _display(folder)
+        core_s[key] = core_s.get(key, ()) + tuple(float(r["core_s"]) for r in data["runs"] if r.get("core_s") is not None)
+    return phi, forces, core_s, _display(folder)
 
 
 REPOSE_COLUMNS = ("seed", "amplitude_m", "period_s", "beta_initial_deg", "beta_steady_deg", "speed")
