@@ -151,12 +151,13 @@ def collect(study: Study, root=DEFAULT_ROOT):
             other = roles(load_study(path))
             projections[f"The `{scale}` study (`{_display(path)}`)"] = (
                 len(other), float(other["particle_steps_estimate"].sum()))
-    phi, forces, source = calibration_phi(study, root)
+    phi, forces, seed_core_s, source = calibration_phi(study, root)
     repose, repose_source = repose_runs(study, root)
     return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
                     _display(study.directory(root)), missing, projections,
                     results=_display(results_dir(study, root)), calibration_phi_deg=phi,
-                    calibration_forces=forces, calibration_source=source, repose=repose, repose_source=repose_source)
+                    calibration_forces=forces, calibration_core_s=seed_core_s, calibration_source=source,
+                    repose=repose, repose_source=repose_source)
 
 
 def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, str]:
