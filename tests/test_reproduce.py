@@ -266,8 +266,9 @@ def test_the_campaign_study_holds_its_wedges_and_spans_one_to_four_diameters():
     strong = [s for s in scenes if s.material.rolling_friction == 0.3]
     by_start = pd.Series([s.geometry.initial_slope_deg for s in strong]).value_counts().to_dict()
     assert by_start == {0.0: 7, 20.5: 7, 30.0: 4}
-    # the flat start, 2.4 deg below the sloped ones over cycles 10-21, is read past them (cycles 22-41)
-    assert {s.bulldozer.min_cycles for s in strong if s.geometry.initial_slope_deg == 0} == {41}
+    # the flat start, 2.4 deg below the sloped ones over cycles 10-21 and still climbing over 22-41, is
+    # read over 42-61: one check, at its bound
+    assert {(s.bulldozer.min_cycles, s.bulldozer.cycles) for s in strong if s.geometry.initial_slope_deg == 0} == {(61, 61)}
     assert {s.bulldozer.min_cycles for s in strong if s.geometry.initial_slope_deg} == {None}
     assert predict(23.9, 10.0)["beta_cyclic_deg"] == pytest.approx(20.5, abs=0.1)   # phi rounded
     # calibrated apart from its runs since (runs/campaign-calibration-strong.toml, seeds 11-40)
