@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import InvalidInput
-from .scene import STEADY_WINDOW_CYCLES, stated_of
+from .scene import stated_of
 from .runfolder import (
     CHECKPOINT_GLOB,
     CHECKPOINT_TMP,
@@ -120,8 +120,8 @@ def on_the_way(steady: dict | None, cycles: int, bulldozer) -> bool:
         return True
     if not steady:
         return cycles <= (bulldozer.min_cycles or 0)
-    window = bulldozer.steady_window_cycles or STEADY_WINDOW_CYCLES
-    return (steady.get("min_cycles") or 0) <= (bulldozer.min_cycles or 0) and steady.get("window_cycles") == window
+    return ((steady.get("min_cycles") or 0) <= (bulldozer.min_cycles or 0)
+            and steady.get("window_cycles") == bulldozer.window_cycles)
 
 
 def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool = False) -> Plan:

@@ -156,6 +156,11 @@ class Bulldozer:
                                             "can be asked to lie beyond a slow transient (a finished run of the scene "
                                             "without it is extended); default none")
 
+    @property
+    def window_cycles(self) -> int:
+        """until_steady: the cycles of the steady window, `steady_window_cycles` or its default."""
+        return self.steady_window_cycles or STEADY_WINDOW_CYCLES
+
 
 @dataclass(frozen=True)
 class Lid:
@@ -521,7 +526,7 @@ def _steady_problems(b: Bulldozer) -> list[tuple[str, object, str]]:
             if getattr(b, key) is not None:
                 problems.append((f"[bulldozer] {key}", getattr(b, key), "applies with until_steady = true only"))
         return problems
-    window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
+    window = b.window_cycles
     if b.cycles <= window:
         problems.append(("[bulldozer] cycles", b.cycles, f"must exceed steady_window_cycles ({window}) with "
                          "until_steady: the series must reach the window before it can be steady over it"))

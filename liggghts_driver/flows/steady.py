@@ -20,7 +20,7 @@ from analysis.physics.transient import peak_force_per_cycle, run_steady, slope_p
 from .. import checkpoints
 from ..runfolder import read_manifest, write_manifest
 from ..runner import run_scene
-from ..scene import STEADY_WINDOW_CYCLES, scene_from_dict
+from ..scene import scene_from_dict
 from .postprocess import after_run, ingest_folder
 
 BAND_SD = 2.0  # band of run_steady in the run's own scatter about its trend (one run, not an ensemble)
@@ -59,8 +59,7 @@ def measure(directory: Path, window: int) -> dict:
 def _legs(scene, done: int) -> list[int]:
     b = scene.bulldozer
     every = b.steady_check_cycles or checkpoints.every_cycles(scene)
-    window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
-    first = max(every, window + 1, b.min_cycles or 0)
+    first = max(every, b.window_cycles + 1, b.min_cycles or 0)
     ends = list(range(first, b.cycles, every)) + [b.cycles]
     return [c for c in ends if c > done]
 
@@ -79,7 +78,7 @@ def run_until_steady(scene, directory: str | Path, *, force: bool = False, from_
     `run_options` (`packing`, `profile`, `np`) go to every `run_scene`."""
     directory = Path(directory)
     b = scene.bulldozer
-    window = b.steady_window_cycles or STEADY_WINDOW_CYCLES
+    window = b.window_cycles
     old = None if (force or from_scratch) else read_manifest(directory)
     record = (old or {}).get("until_steady") or {}
     if old and record and old.get("status") == "done" and checkpoints.stopped_as_asked(record, b):
