@@ -197,7 +197,7 @@ def test_calibrate_first_seed_starts_the_realisations_there(tiny_dict, tmp_path,
 
     seen = []
 
-    def fake(scene, out, seeds, progress=None):
+    def fake(scene, out, seeds, progress=None, cluster=None, scheduler=None):
         seen.append((scene.model.seed, seeds, out))
         return {"n": 0}
 
@@ -206,3 +206,35 @@ def test_calibrate_first_seed_starts_the_realisations_there(tiny_dict, tmp_path,
     assert cli.main(["calibrate", str(tmp_path / "s.toml"), "--seeds", "6", "--first-seed", "7",
                      "--out", str(tmp_path / "c"), "--json"]) == 0
     assert seen == [(7, 6, tmp_path / "c")] and json.loads(capsys.readouterr().out) == {"n": 0}
+
+
+@pytest.mark.liggghts
+def test_calibration_seeds_run_side_by_side_as_a_study_that_a_second_call_goes_on_from(tiny_dict, tmp_path):
+    from liggghts_driver.flows.calibrate import measure_angles
+    from liggghts_driver.runfolder import read_manifest
+    from liggghts_driver.scene import apply_overrides, scene_from_dict
+    from liggghts_driver.study import ClusterSpec
+
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.008}))
+    out = tmp_path / "cal"
+    first = measure_angles(scene, out, seeds=2, cluster=ClusterSpec(workers=2))
+    seeds = [scene.model.seed, scene.model.seed + 1]
+    assert first["n"] == 2 and not first["failed"]
+    assert all(r["core_s"] > 0 for r in first["runs"])   # each seed's cost, for a plan that asks for more
+    started = {s: read_manifest(out / f"seed{s}")["started"] for s in seeds}
+    # the study's summary sits beside the seeds' folders, and no result files are written for them
+    assert (out / "study.csv").is_file() and not (tmp_path / "results").exists()
+    # asked for one more seed, the call runs that one only and measures all three
+    again = measure_angles(scene, out, seeds=3, cluster=ClusterSpec(workers=2))
+    assert again["n"] == 3 and again["runs"][:2] == first["runs"]
+    assert {s: read_manifest(out / f"seed{s}")["started"] for s in seeds} == started
+
+
+def test_calibrate_names_a_bad_cluster_option_before_anything_runs(tiny_dict, tmp_path, capsys):
+    from liggghts_driver import cli
+    from tests.test_study import write_scene
+
+    write_scene(tmp_path / "s.toml", tiny_dict)
+    assert cli.main(["calibrate", str(tmp_path / "s.toml"), "--workers", "0", "--out", str(tmp_path / "c")]) != 0
+    assert "--workers = 0: must be an integer >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()

@@ -6,7 +6,10 @@ from pathlib import Path
 
 from ..errors import SceneError, UsageError
 from ..flows.calibrate import find_rolling_friction, measure_angles
+from ..runner import Profile
 from ..scene import apply_overrides, load_scene, scene_from_dict
+from ..study import ClusterSpec
+from .study import add_where_arguments, cluster_options
 
 
 def configure(p) -> None:
@@ -14,9 +17,10 @@ def configure(p) -> None:
     p.add_argument("--seeds", type=int, default=3, help="realisations per measurement (default 3)")
     p.add_argument("--target-phi", type=float, help="find the rolling friction giving this macroscopic phi (deg)")
     p.add_argument("--first-seed", type=int, help="seed of the first realisation (default the scene's): "
-                   "two calls with disjoint seeds run side by side")
+                   "calls with disjoint seeds add to one folder")
     p.add_argument("--out", type=Path, help="folder of the calibration runs (default runs/<name>-calibration)")
     p.add_argument("--json", action="store_true")
+    add_where_arguments(p)   # the seeds run as a study: side by side on this machine's cores, or on batch jobs
 
 
 def main(args) -> int:
@@ -26,12 +30,16 @@ def main(args) -> int:
     if args.first_seed is not None:
         scene = scene_from_dict(apply_overrides(scene.to_dict(), {"model.seed": args.first_seed}))
     out = args.out or Path("runs") / f"{scene.name}-calibration"
+    cluster = cluster_options(ClusterSpec(), args, scene.numerics.np)
+    if cluster.kind == "local" and not args.scheduler:
+        Profile().command(scene.numerics.np)  # LIGGGHTS missing: say so before starting workers
+    where = {"cluster": cluster, "scheduler": args.scheduler}
     if args.target_phi is not None:
         if not 0 < args.target_phi < 89:
             raise SceneError([("--target-phi", args.target_phi, "must be an angle within (0, 89) deg")])
-        result = find_rolling_friction(scene, args.target_phi, out, args.seeds, progress=None)
+        result = find_rolling_friction(scene, args.target_phi, out, args.seeds, progress=None, **where)
     else:
-        result = measure_angles(scene, out, args.seeds, progress=None)
+        result = measure_angles(scene, out, args.seeds, progress=None, **where)
     if args.json:
         print(json.dumps(result, indent=2))
     elif args.target_phi is not None:

@@ -12,7 +12,7 @@ from ..errors import UsageError
 from ..flows.postprocess import after_run
 from ..flows.steady import run_as_asked
 from ..runner import Profile
-from ..study import (CLUSTER_KINDS, CLUSTER_RULES, DEFAULT_ROOT, StudyError, load_study, run_study, selected,
+from ..study import (CLUSTER_KINDS, CLUSTER_RULES, DEFAULT_ROOT, load_study, run_study, selected,
                      summary_table)
 
 SHOWN = ("status", "cycles_done", "eta_s", "wall_s", "particle_steps_per_s", "packing_reused")
@@ -50,6 +50,11 @@ def add_only_argument(p) -> None:
 def add_cluster_arguments(p) -> None:
     """--runs and where the runs go: a scheduler, or a cluster kind and its sizes."""
     p.add_argument("--runs", type=Path, default=DEFAULT_ROOT, help="where study folders go (default: runs)")
+    add_where_arguments(p)
+
+
+def add_where_arguments(p) -> None:
+    """Where the runs go: a scheduler, or a cluster kind and its sizes."""
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDR", help="join a running Dask scheduler (tcp://host:port)")
     where.add_argument("--cluster", choices=CLUSTER_KINDS, help="local (default), or batch jobs on SLURM or PBS")
@@ -63,7 +68,7 @@ def add_cluster_arguments(p) -> None:
 
 def with_cluster_options(study, args):
     """The study with the command line's cluster options applied, LIGGGHTS checked for a local run."""
-    study = dataclasses.replace(study, cluster=_cluster_options(study.cluster, args, study.cores_per_run))
+    study = dataclasses.replace(study, cluster=cluster_options(study.cluster, args, study.cores_per_run))
     if study.cluster.kind == "local" and not args.scheduler:
         Profile().command(study.cores_per_run)  # LIGGGHTS missing: say so before starting workers
     return study
@@ -92,18 +97,19 @@ def main(args) -> int:
     return 1 if result.failed or result.post_failed else 0
 
 
-def _cluster_options(spec, args, np: int):
-    """Command-line options over the study file's [cluster]; checked by the same rules."""
+def cluster_options(spec, args, np: int):
+    """Command-line options (`add_where_arguments`) over `spec`, the study file's [cluster];
+    checked by the same rules (a UsageError naming each option, its value and its rule)."""
     changes = {k: getattr(args, k) for k in ("workers", "cores", "memory", "walltime", "account", "queue")
                if getattr(args, k) is not None}
     if args.cluster:
         changes["kind"] = args.cluster
-    problems = [(None, {}, f"--{k}", v, CLUSTER_RULES[k][2]) for k, v in changes.items()
+    problems = [f"--{'cluster' if k == 'kind' else k} = {v!r}: {CLUSTER_RULES[k][2]}" for k, v in changes.items()
                 if not CLUSTER_RULES[k][1](v)]
     if not problems and args.cores is not None and args.cores < np:
-        problems.append((None, {}, "--cores", args.cores, f"must be at least the np of every run ({np})"))
+        problems.append(f"--cores = {args.cores}: must be at least the np of every run ({np})")
     if problems:
-        raise StudyError(problems, "command line")
+        raise UsageError("; ".join(problems) + " (nothing was run)")
     return dataclasses.replace(spec, **changes)
 
 

@@ -3,8 +3,9 @@ that gives a requested phi.
 
 Each measurement is an ensemble of one-cycle runs differing only by their seed (single runs of a
 small pile scatter by 10-30%): the angles are reported as mean, standard error and Student-t
-95% half-width with the number of seeds measured (a seed whose forces no wedge fits is listed
-under `failed` and left out).
+95% half-width with the number of seeds measured (a seed whose run failed, or whose forces no
+wedge fits, is listed under `failed` and left out). The seeds run as a study (`seed_study`) on the
+study engine's Dask cluster: side by side on this machine's cores, or on SLURM or PBS jobs.
 """
 from __future__ import annotations
 
@@ -19,8 +20,9 @@ from analysis.physics.calibration import fit_angles, measure
 from analysis.physics.statistics import t_interval
 
 from ..errors import EmbankmentError
-from ..runner import run_scene
+from ..runfolder import read_manifest
 from ..scene import Scene, apply_overrides, scene_from_dict
+from ..study import ClusterSpec, Study, StudyRun, run_study
 from ..study.results import core_s_all_attempts
 from .postprocess import ingest_folder
 
@@ -31,18 +33,39 @@ def _variant(scene: Scene, **overrides) -> Scene:
     return scene_from_dict(data)
 
 
-def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool | None = False) -> dict:
-    """Run `seeds` one-cycle realisations of `scene` and measure their macroscopic angles."""
+def seed_study(scene: Scene, out_dir: Path, seeds: int, cluster: ClusterSpec = ClusterSpec()) -> Study:
+    """The one-cycle realisations of `scene` at `seeds` consecutive seeds from its own, as a study
+    whose run folders are `out_dir`/seed<k> (so that calls with disjoint seeds add to one folder,
+    and a call again goes on from the seeds already run). It keeps no result files: the
+    calibration's own output (`measure_angles`) is its record."""
+    out_dir = Path(out_dir)
+    variants = [_variant(scene, **{"model.seed": scene.model.seed + k}) for k in range(seeds)]
+    runs = tuple(StudyRun(f"seed{s.model.seed}", {"model.seed": s.model.seed}, s) for s in variants)
+    # no study file: the folder stands for it in the summary's provenance
+    return Study(name=out_dir.name, path=out_dir, base=out_dir, runs=runs, cluster=cluster, records=False)
+
+
+def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool | None = False,
+                   cluster: ClusterSpec = ClusterSpec(), scheduler: str | None = None) -> dict:
+    """Run `seeds` one-cycle realisations of `scene` (`seed_study`, on `cluster` or the running
+    Dask `scheduler`) and measure their macroscopic angles."""
+    study = seed_study(scene, out_dir, seeds, cluster)
+    run_study(study, Path(out_dir).parent, scheduler=scheduler, progress=progress)
     rows, failed = [], []
-    for k in range(seeds):
-        s = _variant(scene, **{"model.seed": scene.model.seed + k})
-        folder = Path(out_dir) / f"seed{s.model.seed}"
-        manifest = run_scene(s, folder, progress=progress)
-        try:
-            # each seed's core-seconds (every attempt) cost the seeds a report asks for
-            rows.append({**measure(load(ingest_folder(folder))), "core_s": core_s_all_attempts(manifest)})
-        except (AnalysisError, ValueError) as exc:  # e.g. a force ratio no wedge gives: keep the others
-            failed.append({"seed": s.model.seed, "folder": str(folder), "reason": str(exc)})
+    for run in study.runs:
+        folder = Path(out_dir) / run.id
+        manifest = read_manifest(folder) or {}
+        why = None
+        if manifest.get("status") != "done":
+            why = f"run {manifest.get('status', 'not started')}: {manifest.get('reason') or 'no reason recorded'}"
+        else:
+            try:
+                # each seed's core-seconds (every attempt) cost the seeds a report asks for
+                rows.append({**measure(load(ingest_folder(folder))), "core_s": core_s_all_attempts(manifest)})
+            except (AnalysisError, ValueError) as exc:  # e.g. a force ratio no wedge gives: keep the others
+                why = str(exc)
+        if why is not None:
+            failed.append({"seed": run.scene.model.seed, "folder": str(folder), "reason": why})
     if not rows:
         raise EmbankmentError(f"no seed of {seeds} could be measured: {failed[0]['reason']}")
     # the scene (its first seed's) says which pile this calibrates, for a report that holds several
@@ -62,7 +85,8 @@ def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool |
 
 def find_rolling_friction(scene: Scene, target_phi_deg: float, out_dir: Path, seeds: int = 3,
                           bounds: tuple[float, float] = (0.0, 0.3), tol_deg: float = 1.0,
-                          max_iter: int = 8, progress: bool | None = False) -> dict:
+                          max_iter: int = 8, progress: bool | None = False, cluster: ClusterSpec = ClusterSpec(),
+                          scheduler: str | None = None) -> dict:
     """Bisect the rolling friction coefficient until the measured phi (from the force ratio,
     at the scene's wall friction) is within `tol_deg` of the target, or its error bar covers it."""
     lo, hi = bounds
@@ -70,7 +94,7 @@ def find_rolling_friction(scene: Scene, target_phi_deg: float, out_dir: Path, se
 
     def phi_at(mu_r):
         m = measure_angles(_variant(scene, **{"material.rolling_friction": mu_r}),
-                           Path(out_dir) / f"rolling{mu_r:.4f}", seeds, progress)
+                           Path(out_dir) / f"rolling{mu_r:.4f}", seeds, progress, cluster, scheduler)
         history.append({"rolling_friction": mu_r, "phi_deg": m["phi_from_ratio_deg"],
                         "phi_err_deg": m["phi_from_ratio_deg_err"]})
         return m["phi_from_ratio_deg"], m["phi_from_ratio_deg_err"] or 0.0

@@ -127,7 +127,10 @@ def update_records(study: Study, root: str | Path = DEFAULT_ROOT, measure=None, 
     """Write the record of every done run folder of the study (or of `runs`, StudyRuns of it)
     whose record is missing or out of date; `measure(folder) -> dict` adds a flow's numbers under
     `measured` (a record without them, or whose `measured["version"]` is not `version`, is
-    measured again when `measure` is given: the measure's code changed). Return the paths written."""
+    measured again when `measure` is given: the measure's code changed). Return the paths written:
+    none for a study that keeps no records (`Study.records`)."""
+    if not study.records:
+        return []
     if runs is None:
         from .adopt import adopt_earlier_ids
 

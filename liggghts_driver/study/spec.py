@@ -131,6 +131,7 @@ class Study:
     repose: str | None = None          # a results folder of the base pile shaken in its box (drive = box)
     report: str | None = None          # the reproduction report's Markdown file (relative to the working directory)
     selected_from: tuple[str, ...] = ()  # `selected`: the ids of every run of the study the runs were chosen from
+    records: bool = True               # each finished run's result file under <root>/results/<name>/ (`update_records`)
 
     def directory(self, root: str | Path = DEFAULT_ROOT) -> Path:
         return Path(root) / self.name
