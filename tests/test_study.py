@@ -22,7 +22,7 @@ import pytest
 
 from liggghts_driver.runfolder import CHECKPOINT_GLOB, PID_FILE
 from liggghts_driver.runner import read_manifest, scene_hash
-from liggghts_driver.scene import Numerics
+from liggghts_driver.scene import Numerics, apply_overrides, scene_from_dict
 from liggghts_driver.study import ClusterSpec, StudyError, load_study, run_study, summary_table, write_summary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -552,6 +552,21 @@ def test_a_study_runs_through_slurm_batch_jobs(study_dir, slurm, monkeypatch):
     assert list(result.table["packing_reused"]) == [False, True]
     logs = [p.read_text(errors="replace") for p in (study_dir / "runs" / "s" / "jobs").glob("*.err")]
     assert any("Registered to" in text for text in logs), "no worker ran as a SLURM job"
+    _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
+              "the worker jobs were not cancelled with the cluster")
+
+
+@pytest.mark.liggghts
+def test_calibration_seeds_run_through_slurm_batch_jobs(tiny_dict, tmp_path, slurm):
+    from liggghts_driver.flows.calibrate import measure_angles
+
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.008}))
+    out = tmp_path / "cal"
+    m = measure_angles(scene, out, seeds=2, cluster=ClusterSpec(kind="slurm", workers=2, memory="1GB",
+                                                                   walltime="00:10:00", interface="lo"))
+    assert m["n"] == 2 and not m["failed"] and all(r["core_s"] > 0 for r in m["runs"])
+    logs = [p.read_text(errors="replace") for p in (out / "jobs").glob("*.err")]
+    assert any("Registered to" in text for text in logs), "no seed ran in a SLURM job"
     _wait_for(lambda: subprocess.run(["squeue", "-h"], capture_output=True, text=True).stdout.strip() == "", 30,
               "the worker jobs were not cancelled with the cluster")
 
