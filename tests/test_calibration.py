@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -238,3 +239,24 @@ def test_calibrate_names_a_bad_cluster_option_before_anything_runs(tiny_dict, tm
     assert cli.main(["calibrate", str(tmp_path / "s.toml"), "--workers", "0", "--out", str(tmp_path / "c")]) != 0
     assert "--workers = 0: must be an integer >= 1" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.liggghts
+def test_a_seed_whose_run_failed_is_listed_with_its_reason_and_the_others_kept(tiny_dict, tmp_path, monkeypatch):
+    from liggghts_driver.flows import calibrate
+    from liggghts_driver.runfolder import read_manifest, write_manifest
+    from liggghts_driver.scene import apply_overrides, scene_from_dict
+
+    real = calibrate.run_study
+
+    def one_fails(study, root, **options):   # as LIGGGHTS ending in an ERROR leaves its folder
+        result = real(study, root, **options)
+        folder = Path(root) / study.name / study.runs[1].id
+        write_manifest(folder, {**read_manifest(folder), "status": "failed", "reason": "ERROR: Lost atoms: original 150 current 149"})
+        return result
+
+    monkeypatch.setattr(calibrate, "run_study", one_fails)
+    scene = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.008}))
+    m = calibrate.measure_angles(scene, tmp_path / "cal", seeds=2)
+    assert m["n"] == 1 and [f["seed"] for f in m["failed"]] == [scene.model.seed + 1]
+    assert m["failed"][0]["reason"] == "run failed: ERROR: Lost atoms: original 150 current 149"
