@@ -682,6 +682,11 @@ def test_only_selects_the_runs_whose_scene_has_every_value_asked_and_names_a_bad
                                          and r.scene.material.rolling_friction == 0.9]
     assert len(edge.runs) == 1 and edge.name == study.name   # same study: same folders and result files
     assert selected(study, None) is study
+    # a field some scenes leave unset, or in a table only some have, selects the scenes that set it
+    later = selected(study, ["bulldozer.min_cycles=81"])
+    assert [r.id for r in later.runs] == [r.id for r in study.runs if r.scene.bulldozer.min_cycles == 81] and later.runs
+    lid = selected(study, ["lid.mass_kg=0.003"])
+    assert [r.id for r in lid.runs] == [r.id for r in study.runs if r.scene.lid is not None] and lid.runs
     for bad, says in (("model.seed", "must be KEY=VALUE"), ("model.sed=4", "model.sed names no field"),
                       ("model.seed=99", f"selects none of the study's {len(study.runs)} runs")):
         with pytest.raises(UsageError, match=says):

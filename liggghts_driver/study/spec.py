@@ -355,13 +355,16 @@ def selected(study: Study, selections) -> Study:
     def value_of(scene: dict, path, text):
         node = scene
         for part in path:
+            if node is None:   # an optional table the scene has not (no lid): no value to match
+                return None
             if not isinstance(node, dict) or part not in node:
                 raise UsageError(f"--only {text!r}: {'.'.join(path)} names no field of the study's scenes")
             node = node[part]
         return node
 
     def keeps(run) -> bool:
-        scene = run.scene.to_dict()
+        # every field, those a scene leaves unset (None) too: it has the field, just not that value
+        scene = dataclasses.asdict(run.scene)
         return all(value_of(scene, path, text) == v for text, path, v in wanted)
 
     runs = tuple(r for r in study.runs if keeps(r))
