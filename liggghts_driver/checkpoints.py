@@ -18,6 +18,7 @@ aside (`runfolder.resume_head`) and are joined to the new ones when the attempt 
 """
 from __future__ import annotations
 
+import json
 import mmap
 import os
 import re
@@ -92,6 +93,12 @@ def _comparable(scene_dict: dict, keys=FREE_KEYS) -> dict:
     for table, key in keys:
         out.get(table, {}).pop(key, None)
     return out
+
+
+def but_length(stated: dict) -> str:
+    """A stated scene without where its run stops (`RUN_LENGTH_KEYS`), as canonical JSON: two
+    scenes have the same one exactly when `same_but_length` holds (a key to index folders by)."""
+    return json.dumps(_comparable(stated, RUN_LENGTH_KEYS), sort_keys=True)
 
 
 def same_but_length(stated_a: dict, stated_b: dict) -> bool:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..checkpoints import same_but_length
+from ..checkpoints import but_length, same_but_length
 from ..runfolder import hdf5_path, is_locked, read_manifest, write_manifest, write_text_atomic
 from ..runner import same_scene, scene_hash
 from ..scene import stated_of
@@ -49,13 +49,20 @@ def adopt_earlier_ids(study: Study, root: str | Path = DEFAULT_ROOT) -> list[tup
     ids = study.run_ids
     orphans = {o: read_manifest(o) for o in (sorted(study_dir.iterdir()) if study_dir.is_dir() else [])
                if o.is_dir() and o.name not in ids and not is_locked(o)}   # a live run keeps its folder
+    # the orphans by their scene but for where it stops, each read once: a run looks up its own only
+    by_shape: dict[str, list[Path]] = {}
+    for o, m in orphans.items():
+        stated = stated_of((m or {}).get("scene"))
+        if stated is not None:
+            by_shape.setdefault(but_length(stated), []).append(o)
     for run in study.runs:
         digest = scene_hash(run.scene)
         folder = study_dir / run.id
         if not folder.exists():
             same = [o for o, m in orphans.items() if o.name.startswith(_prefix(run.id)) and m and same_scene(m, run.scene)]
             # an extended run's id may have another prefix: its overrides name where it stops
-            longer = [] if same else [o for o, m in orphans.items() if is_extendable(m, run.scene)]
+            longer = [] if same else [o for o in by_shape.get(but_length(run.scene.stated()), [])
+                                      if o in orphans and is_extendable(orphans[o], run.scene)]
             for other in (same or longer)[:1]:
                 m = orphans.pop(other)
                 os.rename(other, folder)
