@@ -92,8 +92,9 @@ def close_against_theory(groups, delta: float, theory_sd: float, core_s_per_run:
             f"{theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
 
 
-def _seeds(seeds: int, have: int, core_s_per_seed: float) -> str:
-    """'n calibration seeds (k more, about h core-hours)'."""
+def calibration_seeds(seeds: int, have: int, core_s_per_seed: float) -> str:
+    """'n calibration seeds (k more, about h core-hours)', `have` the seeds made, each costing
+    `core_s_per_seed` (NaN: the cost left out)."""
     hours = (seeds - have) * core_s_per_seed / 3600
     return (f"{seeds} calibration seeds ({seeds - have} more"
             + (f", about {_hours(hours)} core-hours)" if np.isfinite(hours) else ")"))
@@ -126,7 +127,7 @@ def close_equivalence(groups, difference: float, margin: float, theory_sd: float
             more_seeds = math.ceil(theory_seeds * (2 * theory_sd / need) ** 2)
             runs = runs_for_equivalence(sd, need / 2, difference, margin)
             if runs is not None:
-                text += (f"; with {_seeds(more_seeds, theory_seeds, core_s_per_seed)}, {reference}'s SD "
+                text += (f"; with {calibration_seeds(more_seeds, theory_seeds, core_s_per_seed)}, {reference}'s SD "
                          f"{need / 2:.2g}: "
                          + cost(runs, len(groups), core_s_per_run, sum(min(len(g), runs) for g in groups)))
         return text
@@ -134,7 +135,7 @@ def close_equivalence(groups, difference: float, margin: float, theory_sd: float
             f"{reference}'s {theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
     halved = runs_for_equivalence(sd, theory_sd / 2, difference, margin) if theory_seeds and theory_sd > 0 else None
     if halved is not None and n > 10 * max(map(len, groups)):   # the theory's uncertainty is what costs runs
-        text += (f"; with {_seeds(4 * theory_seeds, theory_seeds, core_s_per_seed)}, {reference}'s SD "
+        text += (f"; with {calibration_seeds(4 * theory_seeds, theory_seeds, core_s_per_seed)}, {reference}'s SD "
                  f"halved: {halved} runs per ensemble")
     return text
 

@@ -12,7 +12,7 @@ import pandas as pd
 from scipy import stats
 
 from analysis.physics.design import runs_for_difference
-from analysis.reports.answers import Answer, close_difference
+from analysis.reports.answers import Answer, calibration_seeds, close_difference
 from analysis.reports.context import Context, _core_s, _sem
 from analysis.reports.document import Doc, _angle, _ci, _material_tag, _pm
 from analysis.views import reproduction as rf
@@ -162,8 +162,9 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
             phi = pd.Series(high["phi_values"], dtype=float).dropna()
             need = runs_for_difference(float(phi.std(ddof=1)), abs((90 - high["phi_w"]) / 2 - high["phi"]))
             closes.append(f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
-                          f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs {need} one-cycle "
-                          "calibration seeds (or a setting farther from the edge)")
+                          f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs "
+                          f"{calibration_seeds(need, len(phi), high.get('seed_core_s', np.nan))}, one cycle each "
+                          "(or a setting farther from the edge)")
     if "outside the domain" not in sides:
         closes.insert(0, "a setting known (at 95%) to lie outside the domain of the cyclic solution: none measured yet")
     if trend is not None and not trend.empty:
