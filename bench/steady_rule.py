@@ -115,7 +115,7 @@ def main() -> None:
     text = table(rows)
     print(text)
     if args.write:
-        head = (__doc__.split("\n    .venv")[0].replace("How early", "# How early", 1)
+        head = ("# The until-steady rule, replayed\n\n" + __doc__.split("\n    .venv")[0]
                 + "\n\nWritten by `.venv/bin/python bench/steady_rule.py --write` from "
                 f"{len(rows)} runs under `{RUNS}/`.\n\n")
         write_text_atomic(DOC, head + text + "\n")
