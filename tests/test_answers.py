@@ -38,6 +38,18 @@ def test_a_theory_too_uncertain_for_the_difference_is_said_to_need_a_tighter_the
     assert text.startswith("to resolve 3 at the pooled SD 1.4 (2 dof) and the theory's 0.3: ")
 
 
+def test_a_theory_too_uncertain_to_resolve_a_difference_asks_for_its_calibration_seeds_priced():
+    from analysis.reports.answers import close_against_theory
+
+    groups = [[6.0, 8.0], [7.0, 9.0]]
+    plain = close_against_theory(groups, 0.28, 0.5, 3600.0)
+    assert plain == ("no number of runs: the theory's own uncertainty (0.5) is too large to resolve 0.28; it must "
+                     "shrink below 0.1 first")
+    # from 20 seeds at SD 0.5, an SD of 0.1 takes 20 (0.5 / 0.1)^2 = 500 seeds: 480 more at 360 core-s each
+    priced = close_against_theory(groups, 0.28, 0.5, 3600.0, theory_seeds=20, core_s_per_seed=360.0)
+    assert priced == plain + ": 500 calibration seeds (480 more, about 48 core-hours)"
+
+
 def test_what_shows_a_mean_near_a_theory_is_runs_or_first_the_calibration_seeds_its_uncertainty_asks_for():
     from analysis.physics.design import runs_for_equivalence, theory_sd_for_equivalence
     from analysis.reports.answers import close_equivalence

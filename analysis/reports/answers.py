@@ -77,17 +77,23 @@ def close_difference(groups, delta: float, core_s_per_run: float, *, ensembles: 
             + cost(n, ensembles, core_s_per_run, sum(min(len(g), n) for g in groups)))
 
 
-def close_against_theory(groups, delta: float, theory_sd: float, core_s_per_run: float) -> str:
+def close_against_theory(groups, delta: float, theory_sd: float, core_s_per_run: float, *,
+                         theory_seeds: int | None = None, core_s_per_seed: float = float("nan")) -> str:
     """Runs per ensemble (each of `groups`, the ensembles tested against one theory value of
-    standard uncertainty `theory_sd`) to resolve `delta`; or why none do."""
+    standard uncertainty `theory_sd`) to resolve `delta`; or why none do, with the calibration
+    seeds (`theory_seeds` made so far, the SD shrinking as 1/sqrt(seeds), each costing
+    `core_s_per_seed`) that would bring the theory's uncertainty down far enough."""
     groups = [_finite(g) for g in groups]
     sd, dof = pooled_sd(groups)
     if not (np.isfinite(sd) and sd > 0 and np.isfinite(delta) and delta != 0):
         return "no spread measured to plan from (2 runs per ensemble first)"
     n = runs_against_theory(sd, theory_sd, abs(delta))
     if n is None:
+        need = abs(delta) / 2.8
+        seeds = (f": {calibration_seeds(math.ceil(theory_seeds * (theory_sd / need) ** 2), theory_seeds, core_s_per_seed)}"
+                 if theory_seeds else "")
         return (f"no number of runs: the theory's own uncertainty ({theory_sd:.2g}) is too large to resolve "
-                f"{abs(delta):.2g}; it must shrink below {abs(delta) / 2.8:.2g} first")
+                f"{abs(delta):.2g}; it must shrink below {need:.2g} first{seeds}")
     return (f"to resolve {abs(delta):.2g} at the pooled SD {sd:.2g} ({dof} dof) and the theory's "
             f"{theory_sd:.2g}: " + cost(n, len(groups), core_s_per_run, sum(min(len(g), n) for g in groups)))
 

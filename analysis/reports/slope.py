@@ -458,7 +458,7 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             # where the starts differ, whether the lowest climbs decides before any alternative's runs
             open_ = [f"{name} for {len(rows)} of {len(tested[name])} starts"
                      + ("" if differ else ", it holds at every start: the others to exclude" if name == sole
-                        else ", " + _close_open_starts(rows, core)) for name, rows in still.items()]
+                        else ", " + _close_open_starts(rows, core, mat)) for name, rows in still.items()]
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
             if decided[-1] and open_:   # one holds, the others excluded: is it shown near each start?
@@ -627,10 +627,13 @@ def _starts_differ(by_start: dict, drifts, p_agree: float) -> tuple[str, str] | 
                "would make the start-dependence a finding"))
 
 
-def _close_open_starts(rows, core_s: float) -> str:
+def _close_open_starts(rows, core_s: float, mat) -> str:
     """The runs per start that would resolve an alternative's smallest difference still open, from
-    the starts not yet differing from it: `rows` of (values, mean - alternative, its SD, p)."""
-    return close_against_theory([v for v, _, _, _ in rows], min(abs(d) for _, d, _, _ in rows), rows[0][2], core_s)
+    the starts not yet differing from it: `rows` of (values, mean - alternative, its SD, p); or
+    the calibration seeds of `mat` (the regime's material) its uncertainty asks for first."""
+    return close_against_theory([v for v, _, _, _ in rows], min(abs(d) for _, d, _, _ in rows), rows[0][2], core_s,
+                                theory_seeds=len(mat.get("phi_values", ())) or None,
+                                core_s_per_seed=mat.get("seed_core_s", math.nan))
 
 
 def _against_joint(values, joint: dict | None) -> list[str]:
