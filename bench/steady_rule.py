@@ -34,8 +34,8 @@ import pandas as pd
 from analysis import read_analysis
 from analysis.io.atomic import write_text_atomic
 from analysis.physics.statistics import t_interval
-from analysis.physics.transient import peak_force_per_cycle, run_steady, slope_per_cycle
-from liggghts_driver.flows.steady import BAND_SD, FORCE_TOLERANCE_REL, SLOPE_TOLERANCE_DEG
+from analysis.physics.transient import run_steady
+from liggghts_driver.flows.steady import BAND_SD, tolerance, watched
 from liggghts_driver.runfolder import hdf5_path, read_manifest
 
 RUNS = Path("runs/campaign")
@@ -45,17 +45,10 @@ EVERY = 5
 RULES = ("as run", "band = tolerance", "two windows")
 
 
-def series(folder: Path) -> dict[str, pd.Series]:
-    a = read_analysis(hdf5_path(folder))
-    return {"slope_deg": slope_per_cycle(a["surface"]["series"]).dropna(),
-            "P_max_N": peak_force_per_cycle(a["force"]).dropna()}
-
-
 def steady(s: pd.Series, name: str, rule: str) -> tuple[bool, float]:
     """Whether `s` (up to a check) is steady under `rule`, and its mean over the last window."""
-    tail = s.iloc[-WINDOW:]
-    tolerance = SLOPE_TOLERANCE_DEG if name == "slope_deg" else FORCE_TOLERANCE_REL * abs(float(tail.mean()))
-    verdict = run_steady(s, WINDOW, band_sd=0.0 if rule == "band = tolerance" else BAND_SD, tolerance=tolerance)
+    verdict = run_steady(s, WINDOW, band_sd=0.0 if rule == "band = tolerance" else BAND_SD,
+                         tolerance=tolerance(name, s, WINDOW))
     ok = verdict["steady"]
     if ok and rule == "two windows":
         before = s.iloc[-2 * WINDOW:-WINDOW]
@@ -68,7 +61,7 @@ def replay(folder: Path) -> dict | None:
     b = (m.get("scene") or {}).get("bulldozer") or {}
     if m.get("status") != "done" or not b.get("until_steady") or b.get("cycles", 0) < 2 * WINDOW + 1:
         return None
-    both = series(folder)
+    both = watched(read_analysis(hdf5_path(folder)))
     last = int(min(s.index.max() for s in both.values()))
     material = (m["scene"].get("material") or {})
     out = {"run": folder.name, "amplitude_mm": round(b["amplitude_m"] * 1e3, 3),

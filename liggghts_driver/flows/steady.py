@@ -35,21 +35,29 @@ def with_cycles(scene, cycles: int):
     return scene_from_dict(data)
 
 
+def watched(stored: dict) -> dict:
+    """The per-cycle series the rule watches, from a run's stored analysis (`read_analysis`):
+    the slope after each cycle (deg) and each cycle's peak push force (N), without gaps."""
+    return {"slope_deg": slope_per_cycle(stored["surface"]["series"]).dropna(),
+            "P_max_N": peak_force_per_cycle(stored["force"]).dropna()}
+
+
+def tolerance(name: str, s, window: int) -> float:
+    """The least change over the window the rule counts as motion for the series `name` of
+    `watched`: SLOPE_TOLERANCE_DEG, or FORCE_TOLERANCE_REL of the window's mean force."""
+    return SLOPE_TOLERANCE_DEG if name == "slope_deg" else FORCE_TOLERANCE_REL * abs(float(s.iloc[-window:].mean()))
+
+
 def measure(directory: Path, window: int) -> dict:
     """Both series of the run folder and whether each is steady over the last `window` cycles."""
     h5 = ingest_folder(directory)
     analyze(h5)
-    stored = read_analysis(h5)
-    series = {"slope_deg": slope_per_cycle(stored["surface"]["series"]),
-              "P_max_N": peak_force_per_cycle(stored["force"])}
     out = {}
-    for name, s in series.items():
-        s = s.dropna()
+    for name, s in watched(read_analysis(h5)).items():
         if len(s) < window:
             out[name] = {"steady": False, "why": f"{len(s)} cycles measured, fewer than the window"}
             continue
-        tolerance = SLOPE_TOLERANCE_DEG if name == "slope_deg" else FORCE_TOLERANCE_REL * abs(float(s.iloc[-window:].mean()))
-        verdict = run_steady(s, window, band_sd=BAND_SD, tolerance=tolerance)
+        verdict = run_steady(s, window, band_sd=BAND_SD, tolerance=tolerance(name, s, window))
         verdict["window"] = list(verdict["window"])  # as JSON holds it
         out[name] = {k: (None if isinstance(v, float) and not math.isfinite(v) else float(v) if isinstance(v, float) else v)
                      for k, v in verdict.items()}
