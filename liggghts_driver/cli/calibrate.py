@@ -6,7 +6,6 @@ from pathlib import Path
 
 from ..errors import SceneError, UsageError
 from ..flows.calibrate import find_rolling_friction, measure_angles
-from ..runner import Profile
 from ..scene import apply_overrides, load_scene, scene_from_dict
 from ..study import ClusterSpec
 from .study import add_where_arguments, cluster_options
@@ -30,10 +29,7 @@ def main(args) -> int:
     if args.first_seed is not None:
         scene = scene_from_dict(apply_overrides(scene.to_dict(), {"model.seed": args.first_seed}))
     out = args.out or Path("runs") / f"{scene.name}-calibration"
-    cluster = cluster_options(ClusterSpec(), args, scene.numerics.np)
-    if cluster.kind == "local" and not args.scheduler:
-        Profile().command(scene.numerics.np)  # LIGGGHTS missing: say so before starting workers
-    where = {"cluster": cluster, "scheduler": args.scheduler}
+    where = {"cluster": cluster_options(ClusterSpec(), args, scene.numerics.np), "scheduler": args.scheduler}
     if args.target_phi is not None:
         if not 0 < args.target_phi < 89:
             raise SceneError([("--target-phi", args.target_phi, "must be an angle within (0, 89) deg")])

@@ -68,10 +68,7 @@ def add_where_arguments(p) -> None:
 
 def with_cluster_options(study, args):
     """The study with the command line's cluster options applied, LIGGGHTS checked for a local run."""
-    study = dataclasses.replace(study, cluster=cluster_options(study.cluster, args, study.cores_per_run))
-    if study.cluster.kind == "local" and not args.scheduler:
-        Profile().command(study.cores_per_run)  # LIGGGHTS missing: say so before starting workers
-    return study
+    return dataclasses.replace(study, cluster=cluster_options(study.cluster, args, study.cores_per_run))
 
 
 def main(args) -> int:
@@ -99,7 +96,8 @@ def main(args) -> int:
 
 def cluster_options(spec, args, np: int):
     """Command-line options (`add_where_arguments`) over `spec`, the study file's [cluster];
-    checked by the same rules (a UsageError naming each option, its value and its rule)."""
+    checked by the same rules (a UsageError naming each option, its value and its rule), and
+    LIGGGHTS for runs of `np` ranks on this machine."""
     changes = {k: getattr(args, k) for k in ("workers", "cores", "memory", "walltime", "account", "queue")
                if getattr(args, k) is not None}
     if args.cluster:
@@ -110,7 +108,10 @@ def cluster_options(spec, args, np: int):
         problems.append(f"--cores = {args.cores}: must be at least the np of every run ({np})")
     if problems:
         raise UsageError("; ".join(problems) + " (nothing was run)")
-    return dataclasses.replace(spec, **changes)
+    spec = dataclasses.replace(spec, **changes)
+    if spec.kind == "local" and not args.scheduler:
+        Profile().command(np)  # LIGGGHTS missing: say so before starting workers
+    return spec
 
 
 def print_table(table, metrics: str = "") -> None:
