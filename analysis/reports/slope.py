@@ -322,15 +322,14 @@ def _base_near_every_start(doc: "Doc", table: pd.DataFrame, sole: str, core_s: f
         shaken = row.get("shaken")
         if isinstance(shaken, pd.Series):
             e = equivalence_of_means(row["values"], shaken, margin)
-            sd, seeds, reference = float(shaken.std(ddof=1) / math.sqrt(len(shaken))), None, "the shaken pile"
+            sd, seeds, reference = float(shaken.std(ddof=1) / math.sqrt(len(shaken))), {}, "the shaken pile"
         else:
             e = equivalence_to_theory(row["values"], targets[sole], row["theory_sd"], margin)
-            sd, seeds, reference = float(row["theory_sd"]), len(base.get("phi_values", ())) or None, "the theory"
+            sd, seeds, reference = float(row["theory_sd"]), _seeds_of(base), "the theory"
         tests[row["start"]] = e
         if not e.within:
             plans.append(f"the {_start_label(row['start'])} start: " + close_equivalence(
-                [row["values"]], e.difference, margin, sd, core_s, theory_seeds=seeds,
-                core_s_per_seed=base.get("seed_core_s", math.nan), reference=reference))
+                [row["values"]], e.difference, margin, sd, core_s, reference=reference, **seeds))
     _record_near(doc, "base.near", tests, alternative=sole)
     words = (f", {'and' if not plans else 'but'} within +/- {margin:.2g} deg of it (half its distance to {nearest}) "
              f"at {sum(e.within for e in tests.values())} of {len(tests)} starts ({_each_start(tests)})"
@@ -513,10 +512,8 @@ def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, 
     far = {s: e for s, e in tests.items() if not e.within}
     if not far:
         return f"so {sole} at every start, {rule}, the others excluded at every start", ""
-    seeds = len(mat.get("phi_values", ())) or None
     plans = "; ".join(f"the {_start_label(s)} start: " + close_equivalence([by_start[s]], e.difference, margin, target_sd,
-                                                                           core_s, theory_seeds=seeds,
-                                                                           core_s_per_seed=mat.get("seed_core_s", math.nan))
+                                                                           core_s, **_seeds_of(mat))
                       for s, e in far.items())
     return (f"consistent with {sole} at every start and the others excluded at every start, but shown {rule} at "
             f"{len(tests) - len(far)} of {len(tests)} starts only: tracking {sole} is not settled",
@@ -632,8 +629,14 @@ def _close_open_starts(rows, core_s: float, mat) -> str:
     the starts not yet differing from it: `rows` of (values, mean - alternative, its SD, p); or
     the calibration seeds of `mat` (the regime's material) its uncertainty asks for first."""
     return close_against_theory([v for v, _, _, _ in rows], min(abs(d) for _, d, _, _ in rows), rows[0][2], core_s,
-                                theory_seeds=len(mat.get("phi_values", ())) or None,
-                                core_s_per_seed=mat.get("seed_core_s", math.nan))
+                                **_seeds_of(mat))
+
+
+def _seeds_of(mat) -> dict:
+    """A material's calibration (`context.calibrate`) as the plans take it: the seeds made so far
+    (None without any) and the core-seconds of one."""
+    return {"theory_seeds": len(mat.get("phi_values", ())) or None,
+            "core_s_per_seed": mat.get("seed_core_s", math.nan)}
 
 
 def _against_joint(values, joint: dict | None) -> list[str]:
