@@ -96,8 +96,9 @@ def _comparable(scene_dict: dict, keys=FREE_KEYS) -> dict:
 
 
 def but_length(stated: dict) -> str:
-    """A stated scene without where its run stops (`RUN_LENGTH_KEYS`), as canonical JSON: two
-    scenes have the same one exactly when `same_but_length` holds (a key to index folders by)."""
+    """A stated scene without where its run stops (`RUN_LENGTH_KEYS`), as canonical JSON, a key to
+    index folders by: scenes with the same one are `same_but_length`, and for validated scenes
+    (whose values the schema makes floats, ints or strings alike) the converse holds too."""
     return json.dumps(_comparable(stated, RUN_LENGTH_KEYS), sort_keys=True)
 
 
