@@ -136,6 +136,12 @@ def cylinder_layout(scene) -> dict:
       plate friction resists the grain's rotation in the plane as on a flat end.
     The body has the mass and inertia tensor of a solid d x L cylinder. The first sphere of every
     body is the central core sphere: the stroboscopic dump writes that one, at the body's centre.
+    It turns about y only (`tflag off on off`), as a real cylinder between the plates nearly does
+    (the gap leaves a 5 x 5 mm cylinder 2.9 degrees of tilt, a 3 x 5 mm one 5.2): the sphere model
+    has rounded, gapped rims, and with its tilts free it tumbled through the gap (10-16% of the
+    upright grains of a bidisperse pile beyond 10 degrees, some to 90), and with 42 degree plate
+    friction a tilted 3 mm grain wedged a sphere's centre past a plate, where the plane wall pushes
+    it outwards, until the run lost it.
 
     With grains.turned_fraction > 0, `turned` holds a second family, one template per class, of
     cylinders lying in the plane of the layer (axis along x): the same spheres with x and y
@@ -144,8 +150,8 @@ def cylinder_layout(scene) -> dict:
     the bottom of the side in the mid-plane (the corners of the L x d rectangle the grain shows in
     the x-z plane) and, for end = 4, one against each plate (the side's line of contact with a
     plate, at both ends). Across the layer a turned grain spans d. Its inertia tensor is the same
-    cylinder's with the axis along x; it turns about y only (`tflag off on off`, on its angular
-    momentum in the box frame): the sphere model is not round about its axis, and a roll would move
+    cylinder's with the axis along x; it too turns about y only (on its angular momentum in the box
+    frame): the sphere model is not round about its axis, and a roll would move
     the rims out of the mid-plane (with x alone locked, rolls of up to 35 degrees were seen in the
     test pile, through the yaw the plates allow); the plates leave a turned grain a yaw of a few
     degrees only. Number fractions: (1 - turned_fraction) of each class upright, turned_fraction turned.

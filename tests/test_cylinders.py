@@ -67,6 +67,19 @@ def test_the_grains_stay_between_the_plates(cylinder_run):
         assert f.columns["x"].max() < scene.geometry.length_m
 
 
+def test_the_bodies_stay_upright(cylinder_run):
+    # the polydisperse pile, 3 spheres per rim: with its tilts free, the sphere model rolled through
+    # the gap between the rim spheres (12 of 174 upright 5 mm grains beyond 10 degrees in a pile
+    # at 42 degree friction, one to 88); a real 5 x 5 mm cylinder has 2.9 degrees
+    scene, d, run, m = cylinder_run
+    lay = cylinder_layout(scene)
+    frames = _bodies(run, d, scene)
+    assert len(frames) == 2
+    for _, xyz, radius in frames:
+        assert np.abs(_axes(xyz, lay)[:, 1]).min() > np.cos(np.radians(1))
+        assert (np.abs(xyz[..., 1]) + radius).max() < d.plate_y_m + 0.01 * scene.grains.diameter_m
+
+
 def test_the_wall_pushes_at_the_pushed_extreme(cylinder_run):
     scene, d, run, m = cylinder_run
     data = np.loadtxt(run / "wall_force.txt", comments="#")
@@ -164,10 +177,10 @@ def test_turned_bodies_lie_along_x_and_upright_ones_along_y(turned_runs):
         axis = _axes(xyz, lay)
         turned = types == TYPE_TURNED
         assert turned.sum() == m["turned_grains"]
-        # turned: inserted along x, then turned about y only, so the axis stays in the x-z plane
-        # (measured: exactly, and at all angles within it); upright: across the layer (within 8 deg)
+        # both turn about y only: turned ones stay in the x-z plane (measured: exactly, and at all
+        # angles within it), upright ones across the layer (their tilts reached 8 deg when free)
         assert np.abs(axis[turned, 1]).max() < np.sin(np.radians(1))
-        assert np.abs(axis[~turned, 1]).min() > np.cos(np.radians(12))
+        assert np.abs(axis[~turned, 1]).min() > np.cos(np.radians(1))
 
 
 def test_both_kinds_stay_between_the_plates(turned_runs):
@@ -183,11 +196,11 @@ def test_both_kinds_stay_between_the_plates(turned_runs):
 def test_turned_grains_lower_the_hexatic_order(turned_runs):
     psi6 = {f: m["metrics"]["psi6_mean"] for f, (_, _, _, m) in turned_runs.items()}
     psi6_initial = {f: m["metrics"]["psi6_mean_initial"] for f, (_, _, _, m) in turned_runs.items()}
-    # measured (seed 3, 1 cycle, 167 and 160 grains): psi6_mean 0.722 without turned grains and
-    # 0.547 with 0.3 (48 turned), psi6_mean_initial (settled, before the cycles) 0.676 and 0.556;
-    # the polydisperse upright pile of `cylinder_run` (polydispersity 0.1) gave 0.586
-    assert psi6[TURNED_FRACTION] < psi6[0.0] - 0.08, psi6
-    assert psi6_initial[TURNED_FRACTION] < psi6_initial[0.0] - 0.08, psi6_initial
+    # measured (seed 3, 1 cycle, 167 and 159 grains): psi6_mean 0.600 without turned grains and
+    # 0.548 with 0.3, psi6_mean_initial (settled, before the cycles) 0.599 and 0.515 (with the
+    # upright grains' tilts free, before they turned about y only: 0.722 and 0.547, 0.676 and 0.556)
+    assert psi6[TURNED_FRACTION] < psi6[0.0] - 0.04, psi6
+    assert psi6_initial[TURNED_FRACTION] < psi6_initial[0.0] - 0.06, psi6_initial
 
 
 def test_a_turned_run_extended_from_its_checkpoint_keeps_its_turned_grains_in_the_plane(turned_runs, tmp_path):
@@ -206,3 +219,4 @@ def test_a_turned_run_extended_from_its_checkpoint_keeps_its_turned_grains_in_th
     types, xyz, _ = frames[-1]
     axis = _axes(xyz, cylinder_layout(longer))
     assert np.abs(axis[types == TYPE_TURNED, 1]).max() < np.sin(np.radians(1))  # the restart kept tflag
+    assert np.abs(axis[types != TYPE_TURNED, 1]).min() > np.cos(np.radians(1))

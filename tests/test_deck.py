@@ -130,7 +130,7 @@ def test_turned_cylinders_deck_inserts_both_families_by_number(tiny_dict):
     text = deck.render_deck(scene)
     ctx = deck.cylinders_context(scene, d)
     assert text.count("particletemplate/multisphere") == 10 and text.count("atom_type 6 ") == 5
-    assert text.count("use_density tflag off on off") == 5 and text.count("atom_type 1 ") == 5
+    assert text.count("use_density tflag off on off") == 10 and text.count("atom_type 1 ") == 5  # every body turns about y only
     assert [f" type {k} mass" in text for k in range(1, 11)] == [True] * 10  # multisphere types 1..10
     numbers = np.array([s["mass_fraction"] / s["mass_kg"] for s in ctx["sizes"]])
     numbers /= numbers.sum()
@@ -146,7 +146,8 @@ def test_turned_cylinders_deck_inserts_both_families_by_number(tiny_dict):
     widest = max(s["diameter_m"] for s in ctx["sizes"] if s["turned"])
     assert half_y > 0 and half_y + widest / 2 < d.plate_y_m  # no turned body starts in a plate
     plain = deck.render_deck(scene_from_dict(apply_overrides(tiny_dict, {"model.kind": "cylinders"})))
-    assert "peratomtypepair 5" in plain and "turned" not in plain and "tflag" not in plain
+    assert "peratomtypepair 5" in plain and "turned" not in plain
+    assert plain.count("use_density tflag off on off") == plain.count("particletemplate/multisphere") == 5
 
 
 @pytest.mark.parametrize("length,end", [(None, 3), (0.004, 2), (0.009, 5)])
