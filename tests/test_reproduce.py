@@ -381,15 +381,19 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
     (folder / "seeds-rough-1-2.json").write_text(json.dumps({"scene": rough, "runs": [
         {"phi_from_ratio_deg": 25.0, "P_passive_rel": 8.0, "P_active_rel": 0.25, "core_s": 100.0},
         {"phi_from_ratio_deg": 27.0, "P_passive_rel": 10.0, "P_active_rel": 0.22, "core_s": 140.0}]}))
+    # the same friction as cylinders, half of them turned: another material, never pooled with the discs'
+    shape = {**rough, "model": {"kind": "cylinders"}, "grains": {"length_m": 0.005, "turned_fraction": 0.5}}
+    (folder / "seeds-shape-1-1.json").write_text(json.dumps({"scene": shape, "runs": [{"phi_from_ratio_deg": 31.0}]}))
     phi, pairs, seed_core_s, source = calibration_phi(study, tmp_path)
-    assert phi == {None: (14.0, 16.0, 15.0), (42.0, 42.0, 0.6, True): (25.0, 27.0)}
-    assert pairs == {None: (), (42.0, 42.0, 0.6, True): tuple(forces)}   # the base's files carry no forces
-    assert seed_core_s == {None: (), (42.0, 42.0, 0.6, True): (100.0, 140.0)}   # only the seeds that record theirs
+    discs, cylinders = (42.0, 42.0, 0.6, True, "inplane", None, 0.0), (42.0, 42.0, 0.6, True, "cylinders", 0.005, 0.5)
+    assert phi == {None: (14.0, 16.0, 15.0), discs: (25.0, 27.0), cylinders: (31.0,)}
+    assert pairs == {None: (), discs: tuple(forces), cylinders: ()}   # the base's files carry no forces
+    assert seed_core_s == {None: (), discs: (100.0, 140.0), cylinders: ()}   # only the seeds that record theirs
     assert source.endswith("results/pile-calibration")
 
     from analysis.reports.context import calibrate
-    ref = pd.DataFrame({"initial_slope_deg": 0.0, "lid_kg": 0.0, "material": [(26.6, 10.0, 0.0, False)] * 2
-                        + [(42.0, 42.0, 0.6, True)] * 2 + [(42.0, 10.0, 0.3, False)] * 2,
+    ref = pd.DataFrame({"initial_slope_deg": 0.0, "lid_kg": 0.0, "material": [(26.6, 10.0, 0.0, False, "inplane", None, 0.0)] * 2
+                        + [discs] * 2 + [(42.0, 10.0, 0.3, False, "inplane", None, 0.0)] * 2,
                         "base_material": [True, True, False, False, False, False], "setting": list("aabbcc"),
                         "wall_friction_deg": [10.0, 10.0, 42.0, 42.0, 10.0, 10.0],
                         "calib_phi_from_ratio_deg": [13.0, 13.5, 22.0, 23.0, 30.0, 31.0]})

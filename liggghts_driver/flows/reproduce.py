@@ -21,6 +21,7 @@ from analysis.reports.reproduction import write_report
 
 from ..derived import derive
 from ..runfolder import hdf5_path
+from ..scene import Model
 from ..study import (DEFAULT_ROOT, Study, load_study, results_dir, run_study, selected, study_records,
                      update_records)
 from ..study.results import RESULTS_DIR, core_s_all_attempts
@@ -60,14 +61,17 @@ def reproduce(study: Study, root=DEFAULT_ROOT, report: Path | None = None, *, sc
 
 
 def _material(scene) -> tuple:
-    """What makes a run's material its own: contact, wall and rolling friction, a rough face."""
+    """What makes a run's material its own: contact, wall and rolling friction, a rough face, and
+    the grains' model and shape (kind, cylinder length, turned fraction), so that the calibration
+    seeds of cylinders are never pooled with those of discs of the same friction."""
     return material_of(scene.to_dict())
 
 
 def material_of(scene: dict) -> tuple:
     """`_material` of a scene as a dict (a result file's `scene`)."""
-    m, b = scene["material"], scene["bulldozer"]
-    return (m["friction_deg"], m["wall_friction_deg"], m["rolling_friction"], b["rough_face"])
+    m, b, g = scene["material"], scene["bulldozer"], scene.get("grains", {})
+    return (m["friction_deg"], m["wall_friction_deg"], m["rolling_friction"], b["rough_face"],
+            scene.get("model", {}).get("kind", Model.kind), g.get("length_m"), g.get("turned_fraction", 0.0))
 
 
 def roles(study: Study) -> pd.DataFrame:
