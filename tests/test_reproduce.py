@@ -367,7 +367,7 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
                                                     'name = "reproduce-reduced"\ncalibration = "pile-calibration"'))
     study = load_study(tmp_path / "own.toml")
     assert study.calibration == "pile-calibration" and load_study(REDUCED).calibration is None
-    assert calibration_phi(load_study(REDUCED), tmp_path) == ({}, {}, {}, "")
+    assert calibration_phi(load_study(REDUCED), tmp_path) == ({}, {}, {}, "", {})
     with pytest.raises(FileNotFoundError, match="pile-calibration.*holds no seeds-"):
         calibration_phi(study, tmp_path)
     folder = tmp_path / "results" / "pile-calibration"
@@ -382,14 +382,19 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
         {"phi_from_ratio_deg": 25.0, "P_passive_rel": 8.0, "P_active_rel": 0.25, "core_s": 100.0},
         {"phi_from_ratio_deg": 27.0, "P_passive_rel": 10.0, "P_active_rel": 0.22, "core_s": 140.0}]}))
     # the same friction as cylinders, half of them turned: another material, never pooled with the discs'
-    shape = {**rough, "model": {"kind": "cylinders"}, "grains": {"length_m": 0.005, "turned_fraction": 0.5}}
+    shape = {**rough, "bulldozer": {"rough_face": True, "amplitude_m": 0.02}, "model": {"kind": "cylinders"},
+             "grains": {"length_m": 0.005, "turned_fraction": 0.5}}
     (folder / "seeds-shape-1-1.json").write_text(json.dumps({"scene": shape, "runs": [{"phi_from_ratio_deg": 31.0}]}))
-    phi, pairs, seed_core_s, source = calibration_phi(study, tmp_path)
+    phi, pairs, seed_core_s, source, settings = calibration_phi(study, tmp_path)
     discs, cylinders = (42.0, 42.0, 0.6, True, "inplane", None, 0.0), (42.0, 42.0, 0.6, True, "cylinders", 0.005, 0.5)
     assert phi == {None: (14.0, 16.0, 15.0), discs: (25.0, 27.0), cylinders: (31.0,)}
     assert pairs == {None: (), discs: tuple(forces), cylinders: ()}   # the base's files carry no forces
     assert seed_core_s == {None: (), discs: (100.0, 140.0), cylinders: ()}   # only the seeds that record theirs
     assert source.endswith("results/pile-calibration")
+    assert settings == {  # how the report names a calibrated material that has no runs of its own
+        discs: {"setting": "contact friction 42 deg, rolling 0.6, wall friction 42 deg, rough face", "phi_w": 42.0},
+        cylinders: {"setting": "x0 = 20 mm, cylinders of L = 5 mm, 50% turned, contact friction 42 deg, rolling 0.6, "
+                               "wall friction 42 deg, rough face", "phi_w": 42.0}}
 
     from analysis.reports.context import calibrate
     ref = pd.DataFrame({"initial_slope_deg": 0.0, "lid_kg": 0.0, "material": [(26.6, 10.0, 0.0, False, "inplane", None, 0.0)] * 2
@@ -409,6 +414,12 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
     assert rough_mat["seed_core_s"] == 120.0 and np.isnan(base["seed_core_s"]) and np.isnan(strong["seed_core_s"])
     assert rough_mat["joint"]["phi_deg"] == pytest.approx(fit_angles([8.0, 10.0], [0.25, 0.22])["phi_deg"])
     assert strong["joint"]["phi_deg"] == pytest.approx(fit_angles([3.0, 3.3], [0.4, 0.35])["phi_deg"])
+    # a calibrated material without runs is a probe: placed on its side of the domain's edge alone
+    from analysis.reports.context import probes
+    found = probes(phi, settings, seed_core_s, set(mats), source)
+    assert list(found) == [cylinders]   # the discs have runs, the base is never one
+    assert found[cylinders]["phi"] == 31.0 and found[cylinders]["phi_w"] == 42.0 and found[cylinders]["source"] == source
+    assert found[cylinders]["setting"] == settings[cylinders]["setting"] and np.isnan(found[cylinders]["seed_core_s"])
     (tmp_path / "bad.toml").write_text(text.replace('name = "reproduce-reduced"', 'name = "x"\ncalibration = "../up"'))
     with pytest.raises(StudyError, match=re.escape("calibration = '../up': must name a folder of <root>/results/")):
         load_study(tmp_path / "bad.toml")
@@ -573,6 +584,35 @@ def test_the_trend_toward_the_domains_edge_recovers_a_prescribed_line_and_needs_
     expected = stats.kendalltau(x, capped.loc[ok, "bulk_flux_share"])
     assert capped_flux["tau"] == pytest.approx(expected.statistic) and capped_flux["tau_p"] == pytest.approx(expected.pvalue)
     assert capped_flux["tau"] > 0.5 and capped_flux["tau_p"] < 1e-3 and abs(t.loc["share_bulk", "tau"]) < 0.5
+
+
+def test_question_4_names_a_probe_outside_the_domain_and_prices_its_runs(tmp_path):
+    from analysis.reports.context import Measured
+    from analysis.reports.document import Doc
+    from analysis.reports.localisation import _localisation_answer, _probe
+
+    base_flux, high_flux = pd.Series([0.80, 0.82, 0.84, 0.81]), pd.Series([0.99, 1.0, 0.98, 1.0])
+    high = {"setting": "rough", "phi": 21.0, "phi_w": 42.0, "phi_values": np.array([20.0, 21.0, 22.0])}
+    compared = [{"high": high, "edge": (84.0, 0.01, "inside the domain", 3.0),
+                 "flux": (base_flux, high_flux, stats.ttest_ind(high_flux, base_flux, equal_var=False))}]
+    probe = {"is_base": False, "setting": "cylinders", "phi": 27.0, "phi_w": 42.0, "source": "calib",
+             "phi_values": np.array([26.0, 27.0, 28.0, 27.0]), "seed_core_s": 1800.0}
+    doc = Doc(Measured(pd.DataFrame(), {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+    probed = [_probe(doc, probe)]
+    assert probed[0]["edge"][2] == "outside the domain"   # 96 deg, SE 0.82 from 4 seeds
+    assert any("Calibrated, not yet run: cylinders" in line for line in doc.lines)
+    assert [n for n in doc.numbers if n["key"] == "domain_edge.material[cylinders]"][0]["value"] == 96.0
+    _localisation_answer(doc, pd.DataFrame({"setting": [], "core_s": []}), compared, None, probed, (4, 21))
+    answer = doc.answers[-1]
+    assert not answer.settled   # a probe has no bulk share to compare
+    assert "cylinders (calibrated, no runs yet): 2 phi + phi_w = 96.0" in answer.answer
+    assert "none measured yet" not in answer.closes
+    # 4 runs of 21 cycles, each cycle priced as a 1800 core-s seed: 42 core-hours at most
+    assert "cylinders, outside the domain, its bulk share of the circulation against the base's: 4 runs of 21 " \
+           "cycles, as resolved another setting, at most about 42 core-hours" in answer.closes
+    # without a probe outside, the answer still asks for such a setting
+    _localisation_answer(doc, pd.DataFrame({"setting": [], "core_s": []}), compared, None, [], (4, 21))
+    assert doc.answers[-1].closes.startswith("a setting known (at 95%) to lie outside")
 
 
 def test_a_settings_side_of_the_domains_edge_comes_from_t_on_its_seeds_with_the_interval():

@@ -40,6 +40,8 @@ class Measured:
     # the core-seconds of the seeds that record theirs, by material alike
     calibration_core_s: dict = field(default_factory=dict)
     calibration_source: str = ""
+    # material -> {"setting", "phi_w"} of each calibrated material, for those without runs
+    calibration_settings: dict = field(default_factory=dict)
     # the base pile shaken in its box (the vibrated angle of repose), one row a run: seed,
     # beta_initial_deg, beta_steady_deg, speed (m per cycle); and their folder
     repose: pd.DataFrame | None = None
@@ -59,14 +61,17 @@ class Context:
     analyses: dict
     repose: pd.DataFrame | None = None   # `Measured.repose`
     repose_source: str = ""
+    probes: dict = field(default_factory=dict)   # `probes`: calibrated materials without runs
 
     @classmethod
     def of(cls, m: Measured) -> "Context":
         runs = m.runs
         ref, sweep = runs[runs["at_ref"]], runs[runs["sweep"]]
-        return cls(runs, ref, sweep, ref[ref["sweep"]], calibrate(ref, m.calibration_phi_deg, m.calibration_source,
-                                                                 m.calibration_forces, m.calibration_core_s),
-                   m.per_cycle, m.analyses, m.repose, m.repose_source)
+        materials = calibrate(ref, m.calibration_phi_deg, m.calibration_source, m.calibration_forces,
+                              m.calibration_core_s)
+        return cls(runs, ref, sweep, ref[ref["sweep"]], materials, m.per_cycle, m.analyses, m.repose,
+                   m.repose_source, probes(m.calibration_phi_deg, m.calibration_settings, m.calibration_core_s,
+                                           set(materials), m.calibration_source))
 
     @property
     def base(self):
@@ -125,6 +130,24 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
             "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory),
             "joint": _joint(pairs), "seed_core_s": float(np.median(costs)) if costs else float("nan"),
             "source": calibration_source if own else "the first cycle of these runs"}
+    return out
+
+
+def probes(calibration_phi_deg: dict, settings: dict, calibration_core_s: dict, have_runs: set,
+           source: str = "") -> dict:
+    """The calibrated materials without runs of their own (a probe of a setting before its runs
+    are paid for): material -> {"setting", "phi" (mean, deg), "phi_err" (SE), "phi_values",
+    "phi_w" (the contact wall friction, deg), "seed_core_s" (median), "source"}, for each material
+    of `calibration_phi_deg` that `settings` names and `have_runs` does not hold."""
+    out = {}
+    for material, values in calibration_phi_deg.items():
+        if material is None or material in have_runs or material not in settings:
+            continue
+        phi = pd.Series(values, dtype=float).dropna()
+        costs = (calibration_core_s or {}).get(material, ())
+        out[material] = {"is_base": False, **settings[material], "phi": float(phi.mean()) if len(phi) else float("nan"),
+                         "phi_err": _sem(phi), "phi_values": phi.to_numpy(),
+                         "seed_core_s": float(np.median(costs)) if costs else float("nan"), "source": source}
     return out
 
 

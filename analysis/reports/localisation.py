@@ -65,7 +65,9 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
                    "The bulk shares of the circulation and of the speed, one point a run, against its setting's "
                    "2 phi + phi_w (the bar: its 95% interval from the calibration seeds), with the least-squares "
                    "line; the domain of the cyclic solution ends at 90 deg", free)
-    _localisation_answer(doc, compare, [c for c in compared if c is not None], trend)
+    probed = [_probe(doc, probe) for probe in ctx.probes.values()]
+    _localisation_answer(doc, compare, [c for c in compared if c is not None], trend, probed,
+                         _run_plan(ctx, compare, [c for c in compared if c is not None]))
 
 
 EDGE_OBSERVABLES = (("bulk_flux_share", "bulk share of the circulation", ""),
@@ -134,11 +136,48 @@ def _edge_interval(edge: float, half_width: float) -> str:
     return f" ({edge - half_width:.1f} to {edge + half_width:.1f}, 95%)" if np.isfinite(half_width) else ""
 
 
-def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, trend: pd.DataFrame | None = None) -> None:
+def _probe(doc: "Doc", probe: dict) -> dict:
+    """A calibrated setting without runs (`Context.probes`): its paragraph, its 2 phi + phi_w in
+    the .json, and {"high", "edge": `_domain_edge`} for the answer."""
+    edge, p_edge, side, half = _domain_edge(probe)
+    doc.number(f"domain_edge.{_material_tag(probe)}", value=edge, n=len(probe["phi_values"]),
+               ci95_half_width=half if np.isfinite(half) else None, unit="deg",
+               p_value=p_edge if np.isfinite(p_edge) else None, note="calibration only, no runs")
+    doc.p(f"Calibrated, not yet run: {probe['setting']}: phi = {_angle(probe)} deg from its calibration "
+          f"seeds ({probe['source']}), phi_w = {probe['phi_w']:g} deg; 2 phi + phi_w = {edge:.1f}"
+          f"{_edge_interval(edge, half)} deg, {side}" + (f" (p = {p_edge:.2g} against 90)" if np.isfinite(p_edge) else "")
+          + ". Its bulk share of the circulation needs runs of its own.")
+    return {"high": probe, "edge": (edge, p_edge, side, half)}
+
+
+def _run_plan(ctx: Context, compare: pd.DataFrame, compared: list) -> tuple[int, int] | None:
+    """(runs, cycles) a setting's own ensemble takes to be compared as the others were: the fewest
+    runs of a setting whose bulk share of the circulation differed from the base's (Welch p < 0.05),
+    and the median cycles its runs ran; None where none differed."""
+    resolved = [c for c in compared if c["flux"] is not None and c["flux"][2].pvalue < 0.05]
+    if not resolved:
+        return None
+    best = min(resolved, key=lambda c: len(c["flux"][1]))
+    ids = compare.loc[compare["setting"] == best["high"]["setting"], "run_id"]
+    return len(best["flux"][1]), int(np.median([ctx.per_cycle[r].index.max() for r in ids]))
+
+
+def _seeds_to_place(high: dict) -> str:
+    phi = pd.Series(high["phi_values"], dtype=float).dropna()
+    need = runs_for_difference(float(phi.std(ddof=1)), abs((90 - high["phi_w"]) / 2 - high["phi"]))
+    return (f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
+            f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs "
+            f"{calibration_seeds(need, len(phi), high.get('seed_core_s', np.nan))}, one cycle each "
+            "(or a setting farther from the edge)")
+
+
+def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, trend: pd.DataFrame | None = None,
+                         probed: list = (), plan: tuple[int, int] | None = None) -> None:
     """Question 4's row of the answers: settled where a setting known (at 95%) to lie outside the
     domain of the cyclic solution has a bulk share of the circulation that differs from the base's;
-    otherwise what is missing: such a setting (the calibration seeds that would place one), or the
-    runs per ensemble to resolve the flux shares."""
+    otherwise what is missing: such a setting (the calibration seeds that would place one), its
+    runs (`plan`: as many runs and cycles as resolved another setting, priced at its seeds' cost),
+    or the runs per ensemble to resolve the flux shares."""
     if not compared:
         return
     words, closes, settled, sides = [], [], False, []
@@ -159,12 +198,26 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
                               + close_difference([fa, fb], float(fb.mean() - fa.mean()), core))
         words.append(text)
         if side == "not known to lie on either side":
-            phi = pd.Series(high["phi_values"], dtype=float).dropna()
-            need = runs_for_difference(float(phi.std(ddof=1)), abs((90 - high["phi_w"]) / 2 - high["phi"]))
-            closes.append(f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
-                          f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs "
-                          f"{calibration_seeds(need, len(phi), high.get('seed_core_s', np.nan))}, one cycle each "
-                          "(or a setting farther from the edge)")
+            closes.append(_seeds_to_place(high))
+    for c in probed:
+        high = c["high"]
+        edge, p_edge, side, half = c["edge"]
+        sides.append(side)
+        words.append(f"{high['setting']} (calibrated, no runs yet): 2 phi + phi_w = {edge:.1f}"
+                     f"{_edge_interval(edge, half)} deg ({side}"
+                     + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
+        if side == "outside the domain":
+            cost = ""
+            if plan is not None:
+                runs, cycles = plan
+                hours = runs * cycles * high.get("seed_core_s", np.nan) / 3600
+                cost = (f": {runs} runs of {cycles} cycles, as resolved another setting"
+                        + (f", at most about {hours:.0f} core-hours (each cycle priced as a whole calibration seed, "
+                           "fill included)" if np.isfinite(hours) else ""))
+            closes.append(f"{high['setting']}, outside the domain, its bulk share of the circulation against the "
+                          "base's" + cost)
+        elif side == "not known to lie on either side" and len(high["phi_values"]) >= 2:
+            closes.append(_seeds_to_place(high))
     if "outside the domain" not in sides:
         closes.insert(0, "a setting known (at 95%) to lie outside the domain of the cyclic solution: none measured yet")
     if trend is not None and not trend.empty:

@@ -110,9 +110,20 @@ def _label(r) -> str:
     if r.drive == "box":
         parts.append("the box shaken, the wall at rest in it")
     if not r.base_material:
-        parts.append(f"contact friction {r.friction_deg:g} deg, rolling {r.rolling_friction:g}, "
-                     f"wall friction {r.wall_friction_deg:g} deg" + (", rough face" if r.rough_face else ""))
+        parts.append(_material_words(r.material))
     return ", ".join(parts)
+
+
+def _material_words(material: tuple) -> str:
+    """A material (`material_of`) in words: its grains where they are not the in-plane discs, then
+    contact, rolling and wall friction and a rough face."""
+    friction, wall, rolling, rough, kind, length_m, turned = material
+    grains = ""
+    if kind != Model.kind:
+        grains = kind + (f" of L = {length_m * 1e3:g} mm" if length_m is not None else "")
+        grains += (f", {turned:.0%} turned" if turned else "") + ", "
+    return (grains + f"contact friction {friction:g} deg, rolling {rolling:g}, wall friction {wall:g} deg"
+            + (", rough face" if rough else ""))
 
 
 def _wedge_needs(scene) -> float:
@@ -155,24 +166,27 @@ def collect(study: Study, root=DEFAULT_ROOT):
             other = roles(load_study(path))
             projections[f"The `{scale}` study (`{_display(path)}`)"] = (
                 len(other), float(other["particle_steps_estimate"].sum()))
-    phi, forces, seed_core_s, source = calibration_phi(study, root)
+    phi, forces, seed_core_s, source, settings = calibration_phi(study, root)
     repose, repose_source = repose_runs(study, root)
     return Measured(measured, per_cycle, analyses, study.name, _display(study.path),
                     _display(study.directory(root)), missing, projections,
                     results=_display(results_dir(study, root)), calibration_phi_deg=phi,
                     calibration_forces=forces, calibration_core_s=seed_core_s, calibration_source=source,
+                    calibration_settings=settings,
                     repose=repose, repose_source=repose_source)
 
 
-def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, str]:
+def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, str, dict]:
     """phi (deg) of each seed of the study's own calibrations (`calibration` in the study file:
     `<root>/results/<name>/seeds-*.json`, written by `embankment calibrate --json`) by the material
     they calibrate (`material_of` their `scene`; None for a file without one: the base pile's); the
     seeds' forces (P_passive_rel, P_active_rel) by material alike, for the joint fit of phi and
-    phi_w; the core-seconds of the seeds that record theirs, by material alike; and where they were
-    read from. ({}, {}, {}, "") for a study without one."""
+    phi_w; the core-seconds of the seeds that record theirs, by material alike; where they were
+    read from; and each named material's setting as the report names one without runs of its own
+    ({"setting": its stroke and `_material_words`, "phi_w": its contact wall friction (deg)}).
+    ({}, {}, {}, "", {}) for a study without one."""
     if study.calibration is None:
-        return {}, {}, {}, ""
+        return {}, {}, {}, "", {}
     folder = Path(root) / RESULTS_DIR / study.calibration
     files = sorted(folder.glob("seeds-*.json"))
     if not files:
@@ -181,16 +195,21 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, 
     phi: dict = {}
     forces: dict = {}
     core_s: dict = {}
+    settings: dict = {}
     for f in files:
         data = json.loads(f.read_text())
         key = material_of(data["scene"]) if "scene" in data else None
+        if key is not None:
+            stroke = data["scene"]["bulldozer"].get("amplitude_m")
+            settings[key] = {"setting": (f"x0 = {stroke * 1e3:g} mm, " if stroke else "") + _material_words(key),
+                             "phi_w": float(data["scene"]["material"]["wall_friction_deg"])}
         phi[key] = phi.get(key, ()) + tuple(float(r["phi_from_ratio_deg"]) for r in data["runs"]
                                             if r.get("phi_from_ratio_deg") is not None)
         forces[key] = forces.get(key, ()) + tuple((float(r["P_passive_rel"]), float(r["P_active_rel"]))
                                                   for r in data["runs"]
                                                   if r.get("P_passive_rel") is not None and r.get("P_active_rel") is not None)
         core_s[key] = core_s.get(key, ()) + tuple(float(r["core_s"]) for r in data["runs"] if r.get("core_s") is not None)
-    return phi, forces, core_s, _display(folder)
+    return phi, forces, core_s, _display(folder), settings
 
 
 REPOSE_COLUMNS = ("seed", "amplitude_m", "period_s", "beta_initial_deg", "beta_steady_deg", "speed")
