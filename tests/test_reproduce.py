@@ -416,10 +416,11 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
     assert strong["joint"]["phi_deg"] == pytest.approx(fit_angles([3.0, 3.3], [0.4, 0.35])["phi_deg"])
     # a calibrated material without runs is a probe: placed on its side of the domain's edge alone
     from analysis.reports.context import probes
-    found = probes(phi, settings, seed_core_s, set(mats), source)
+    found = probes(phi, settings, seed_core_s, set(mats), source, pairs)
     assert list(found) == [cylinders]   # the discs have runs, the base is never one
     assert found[cylinders]["phi"] == 31.0 and found[cylinders]["phi_w"] == 42.0 and found[cylinders]["source"] == source
     assert found[cylinders]["setting"] == settings[cylinders]["setting"] and np.isnan(found[cylinders]["seed_core_s"])
+    assert found[cylinders]["joint"] is None   # one seed, no forces
     (tmp_path / "bad.toml").write_text(text.replace('name = "reproduce-reduced"', 'name = "x"\ncalibration = "../up"'))
     with pytest.raises(StudyError, match=re.escape("calibration = '../up': must name a folder of <root>/results/")):
         load_study(tmp_path / "bad.toml")
@@ -596,11 +597,14 @@ def test_question_4_names_a_probe_outside_the_domain_and_prices_its_runs(tmp_pat
     compared = [{"high": high, "edge": (84.0, 0.01, "inside the domain", 3.0),
                  "flux": (base_flux, high_flux, stats.ttest_ind(high_flux, base_flux, equal_var=False))}]
     probe = {"is_base": False, "setting": "cylinders", "phi": 27.0, "phi_w": 42.0, "source": "calib",
-             "phi_values": np.array([26.0, 27.0, 28.0, 27.0]), "seed_core_s": 1800.0}
+             "phi_values": np.array([26.0, 27.0, 28.0, 27.0]), "seed_core_s": 1800.0,
+             "joint": {"phi_deg": 22.0, "phi_sd_deg": 1.5, "phi_w_deg": 15.0, "phi_w_sd_deg": 4.0, "n": 4, "at_bound": False}}
     doc = Doc(Measured(pd.DataFrame(), {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
     probed = [_probe(doc, probe)]
     assert probed[0]["edge"][2] == "outside the domain"   # 96 deg, SE 0.82 from 4 seeds
-    assert any("Calibrated, not yet run: cylinders" in line for line in doc.lines)
+    text = [line for line in doc.lines if line.startswith("Calibrated, not yet run: cylinders")][0]
+    # the joint fit says what wall friction the wall mobilises, against the contact value the edge takes
+    assert "phi_w = 15.0 +/- 4.0 deg (standard uncertainties, n = 4), so 2 phi + phi_w = 59.0 deg" in text
     assert [n for n in doc.numbers if n["key"] == "domain_edge.material[cylinders]"][0]["value"] == 96.0
     _localisation_answer(doc, pd.DataFrame({"setting": [], "core_s": []}), compared, None, probed, (4, 21))
     answer = doc.answers[-1]

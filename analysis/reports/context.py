@@ -71,7 +71,7 @@ class Context:
                               m.calibration_core_s)
         return cls(runs, ref, sweep, ref[ref["sweep"]], materials, m.per_cycle, m.analyses, m.repose,
                    m.repose_source, probes(m.calibration_phi_deg, m.calibration_settings, m.calibration_core_s,
-                                           set(materials), m.calibration_source))
+                                           set(materials), m.calibration_source, m.calibration_forces))
 
     @property
     def base(self):
@@ -134,11 +134,12 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
 
 
 def probes(calibration_phi_deg: dict, settings: dict, calibration_core_s: dict, have_runs: set,
-           source: str = "") -> dict:
+           source: str = "", calibration_forces: dict | None = None) -> dict:
     """The calibrated materials without runs of their own (a probe of a setting before its runs
     are paid for): material -> {"setting", "phi" (mean, deg), "phi_err" (SE), "phi_values",
-    "phi_w" (the contact wall friction, deg), "seed_core_s" (median), "source"}, for each material
-    of `calibration_phi_deg` that `settings` names and `have_runs` does not hold."""
+    "phi_w" (the contact wall friction, deg), "seed_core_s" (median), "source", "joint" (`_joint`
+    of its seeds' forces)}, for each material of `calibration_phi_deg` that `settings` names and
+    `have_runs` does not hold."""
     out = {}
     for material, values in calibration_phi_deg.items():
         if material is None or material in have_runs or material not in settings:
@@ -147,7 +148,8 @@ def probes(calibration_phi_deg: dict, settings: dict, calibration_core_s: dict, 
         costs = (calibration_core_s or {}).get(material, ())
         out[material] = {"is_base": False, **settings[material], "phi": float(phi.mean()) if len(phi) else float("nan"),
                          "phi_err": _sem(phi), "phi_values": phi.to_numpy(),
-                         "seed_core_s": float(np.median(costs)) if costs else float("nan"), "source": source}
+                         "seed_core_s": float(np.median(costs)) if costs else float("nan"), "source": source,
+                         "joint": _joint((calibration_forces or {}).get(material, ()))}
     return out
 
 

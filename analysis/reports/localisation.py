@@ -146,8 +146,18 @@ def _probe(doc: "Doc", probe: dict) -> dict:
     doc.p(f"Calibrated, not yet run: {probe['setting']}: phi = {_angle(probe)} deg from its calibration "
           f"seeds ({probe['source']}), phi_w = {probe['phi_w']:g} deg; 2 phi + phi_w = {edge:.1f}"
           f"{_edge_interval(edge, half)} deg, {side}" + (f" (p = {p_edge:.2g} against 90)" if np.isfinite(p_edge) else "")
-          + ". Its bulk share of the circulation needs runs of its own.")
+          + "." + _joint_words(probe.get("joint")) + " Its bulk share of the circulation needs runs of its own.")
     return {"high": probe, "edge": (edge, p_edge, side, half)}
+
+
+def _joint_words(joint: dict | None) -> str:
+    """The joint fit of phi and phi_w to a setting's seeds in words: the wall friction its wall
+    mobilises, against the contact value the edge takes ("" without a fit that has uncertainties)."""
+    if joint is None or joint["phi_sd_deg"] is None or joint["at_bound"]:
+        return ""
+    return (f" Fitted jointly to the same seeds' forces, phi = {joint['phi_deg']:.1f} +/- {joint['phi_sd_deg']:.1f} and "
+            f"phi_w = {joint['phi_w_deg']:.1f} +/- {joint['phi_w_sd_deg']:.1f} deg (standard uncertainties, n = "
+            f"{joint['n']}), so 2 phi + phi_w = {2 * joint['phi_deg'] + joint['phi_w_deg']:.1f} deg.")
 
 
 def _run_plan(ctx: Context, compare: pd.DataFrame, compared: list) -> tuple[int, int] | None:
