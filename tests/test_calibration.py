@@ -229,6 +229,12 @@ def test_calibration_seeds_run_side_by_side_as_a_study_that_a_second_call_goes_o
     again = measure_angles(scene, out, seeds=3, cluster=ClusterSpec(workers=2))
     assert again["n"] == 3 and again["runs"][:2] == first["runs"]
     assert {s: read_manifest(out / f"seed{s}")["started"] for s in seeds} == started
+    # a call from a later first seed adds to the folder, and its summary lists every seed in it
+    later = scene_from_dict(apply_overrides(tiny_dict, {"bulldozer.amplitude_m": 0.008, "model.seed": scene.model.seed + 3}))
+    assert measure_angles(later, out, seeds=1, cluster=ClusterSpec(workers=1))["n"] == 1
+    summary = pd.read_csv(out / "study.csv")
+    assert list(summary["run_id"]) == [f"seed{scene.model.seed + k}" for k in (0, 1, 2, 3)]
+    assert set(summary["status"]) == {"done"}
 
 
 def test_calibrate_names_a_bad_cluster_option_before_anything_runs(tiny_dict, tmp_path, capsys):

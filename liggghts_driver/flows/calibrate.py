@@ -22,7 +22,7 @@ from analysis.physics.statistics import t_interval
 from ..errors import EmbankmentError
 from ..runfolder import read_manifest
 from ..scene import Scene, apply_overrides, scene_from_dict
-from ..study import ClusterSpec, Study, StudyRun, run_study
+from ..study import ClusterSpec, Study, StudyRun, run_study, write_summary
 from ..study.results import core_s_all_attempts
 from .postprocess import ingest_folder
 
@@ -38,11 +38,23 @@ def seed_study(scene: Scene, out_dir: Path, seeds: int, cluster: ClusterSpec = C
     whose run folders are `out_dir`/seed<k> (so that calls with disjoint seeds add to one folder,
     and a call again goes on from the seeds already run). It keeps no result files: the
     calibration's own output (`measure_angles`) is its record."""
+    return _seeds(scene, out_dir, [scene.model.seed + k for k in range(seeds)], cluster)
+
+
+def _seeds(scene: Scene, out_dir: Path, numbers, cluster: ClusterSpec) -> Study:
     out_dir = Path(out_dir)
-    variants = [_variant(scene, **{"model.seed": scene.model.seed + k}) for k in range(seeds)]
+    variants = [_variant(scene, **{"model.seed": k}) for k in numbers]
     runs = tuple(StudyRun(f"seed{s.model.seed}", {"model.seed": s.model.seed}, s) for s in variants)
     # no study file: the folder stands for it in the summary's provenance
     return Study(name=out_dir.name, path=out_dir, base=out_dir, runs=runs, cluster=cluster, records=False)
+
+
+def _folder_study(scene: Scene, out_dir: Path, study: Study) -> Study:
+    """`study` with every other seed<k> folder of `out_dir` (those other calls ran), so that the
+    folder's summary lists them all, not only the last call's seeds."""
+    asked = {r.scene.model.seed for r in study.runs}
+    found = {int(p.name[4:]) for p in Path(out_dir).glob("seed*") if p.name[4:].isdigit() and p.is_dir()}
+    return _seeds(scene, out_dir, sorted(asked | found), study.cluster)
 
 
 def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool | None = False,
@@ -51,6 +63,7 @@ def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool |
     Dask `scheduler`) and measure their macroscopic angles."""
     study = seed_study(scene, out_dir, seeds, cluster)
     run_study(study, Path(out_dir).parent, scheduler=scheduler, progress=progress)
+    write_summary(_folder_study(scene, out_dir, study), Path(out_dir).parent)
     rows, failed = [], []
     for run in study.runs:
         folder = Path(out_dir) / run.id
