@@ -605,6 +605,9 @@ def test_question_4_names_a_probe_outside_the_domain_and_prices_its_runs(tmp_pat
     text = [line for line in doc.lines if line.startswith("Calibrated, not yet run: cylinders")][0]
     # the joint fit says what wall friction the wall mobilises, against the contact value the edge takes
     assert "phi_w = 15.0 +/- 4.0 deg (standard uncertainties, n = 4), so 2 phi + phi_w = 59.0 deg" in text
+    bound = Doc(Measured(pd.DataFrame(), {}, {}, "s", "s.toml", "runs/s", []), tmp_path, tmp_path)
+    _probe(bound, {**probe, "joint": {**probe["joint"], "phi_w_deg": 22.0, "at_bound": True}})
+    assert "the angles run to the fit's bound (phi = 22.0, phi_w = 22.0 deg, n = 4)" in bound.lines[0]
     assert [n for n in doc.numbers if n["key"] == "domain_edge.material[cylinders]"][0]["value"] == 96.0
     _localisation_answer(doc, pd.DataFrame({"setting": [], "core_s": []}), compared, None, probed, (4, 21))
     answer = doc.answers[-1]

@@ -153,7 +153,13 @@ def _probe(doc: "Doc", probe: dict) -> dict:
 def _joint_words(joint: dict | None) -> str:
     """The joint fit of phi and phi_w to a setting's seeds in words: the wall friction its wall
     mobilises, against the contact value the edge takes ("" without a fit that has uncertainties)."""
-    if joint is None or joint["phi_sd_deg"] is None or joint["at_bound"]:
+    if joint is None:
+        return ""
+    if joint["at_bound"]:
+        return (f" Fitted jointly to the same seeds' forces, the angles run to the fit's bound (phi = "
+                f"{joint['phi_deg']:.1f}, phi_w = {joint['phi_w_deg']:.1f} deg, n = {joint['n']}): these forces do "
+                "not tell the wall friction apart.")
+    if joint["phi_sd_deg"] is None:
         return ""
     return (f" Fitted jointly to the same seeds' forces, phi = {joint['phi_deg']:.1f} +/- {joint['phi_sd_deg']:.1f} and "
             f"phi_w = {joint['phi_w_deg']:.1f} +/- {joint['phi_w_sd_deg']:.1f} deg (standard uncertainties, n = "
