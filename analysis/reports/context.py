@@ -122,15 +122,22 @@ def calibrate(ref: pd.DataFrame, calibration_phi_deg: dict | None = None, calibr
             pairs = list(g[cols].dropna().itertuples(index=False, name=None)) if len(cols) == 2 else []
         costs = seed_costs.get(material, ()) + (seed_costs.get(None, ()) if is_base else ())
         phi_w = float(g["wall_friction_deg"].iloc[0])
-        mean_phi = float(phi.mean()) if len(phi) else float("nan")
-        theory = predict(mean_phi, phi_w) if 0 < mean_phi < 89 else None
+        measured = _seeds_measured(phi, pairs, costs)
+        theory = predict(measured["phi"], phi_w) if 0 < measured["phi"] < 89 else None
         out[material] = {
-            "is_base": is_base, "setting": g["setting"].iloc[0], "phi": mean_phi, "phi_err": _sem(phi), "phi_w": phi_w,
-            "phi_values": phi.to_numpy(), "runs": g, "starts": every_start[material], "theory": theory,
-            "beta_cyclic_sd": _beta_cyclic_sd(mean_phi, phi_w, _sem(phi), theory),
-            "joint": _joint(pairs), "seed_core_s": float(np.median(costs)) if costs else float("nan"),
+            "is_base": is_base, "setting": g["setting"].iloc[0], **measured, "phi_w": phi_w,
+            "runs": g, "starts": every_start[material], "theory": theory,
+            "beta_cyclic_sd": _beta_cyclic_sd(measured["phi"], phi_w, measured["phi_err"], theory),
             "source": calibration_source if own else "the first cycle of these runs"}
     return out
+
+
+def _seeds_measured(phi: pd.Series, pairs, costs) -> dict:
+    """What a material's calibration seeds give, as `calibrate` and `probes` both hold it: phi's
+    mean, SE and values (deg), the joint fit to the seeds' force pairs, a seed's median cost."""
+    return {"phi": float(phi.mean()) if len(phi) else float("nan"), "phi_err": _sem(phi),
+            "phi_values": phi.to_numpy(), "joint": _joint(pairs),
+            "seed_core_s": float(np.median(costs)) if costs else float("nan")}
 
 
 def probes(calibration_phi_deg: dict, settings: dict, calibration_core_s: dict, have_runs: set,
@@ -144,12 +151,10 @@ def probes(calibration_phi_deg: dict, settings: dict, calibration_core_s: dict, 
     for material, values in calibration_phi_deg.items():
         if material is None or material in have_runs or material not in settings:
             continue
-        phi = pd.Series(values, dtype=float).dropna()
-        costs = (calibration_core_s or {}).get(material, ())
-        out[material] = {"is_base": False, **settings[material], "phi": float(phi.mean()) if len(phi) else float("nan"),
-                         "phi_err": _sem(phi), "phi_values": phi.to_numpy(),
-                         "seed_core_s": float(np.median(costs)) if costs else float("nan"), "source": source,
-                         "joint": _joint((calibration_forces or {}).get(material, ()))}
+        out[material] = {"is_base": False, **settings[material], "source": source,
+                         **_seeds_measured(pd.Series(values, dtype=float).dropna(),
+                                           (calibration_forces or {}).get(material, ()),
+                                           (calibration_core_s or {}).get(material, ()))}
     return out
 
 

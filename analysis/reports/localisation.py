@@ -65,9 +65,9 @@ def localisation_section(doc: "Doc", ctx: Context) -> None:
                    "The bulk shares of the circulation and of the speed, one point a run, against its setting's "
                    "2 phi + phi_w (the bar: its 95% interval from the calibration seeds), with the least-squares "
                    "line; the domain of the cyclic solution ends at 90 deg", free)
+    compared = [c for c in compared if c is not None]
     probed = [_probe(doc, probe) for probe in ctx.probes.values()]
-    _localisation_answer(doc, compare, [c for c in compared if c is not None], trend, probed,
-                         _run_plan(ctx, compare, [c for c in compared if c is not None]))
+    _localisation_answer(doc, compare, compared, trend, probed, _run_plan(ctx, compare, compared))
 
 
 EDGE_OBSERVABLES = (("bulk_flux_share", "bulk share of the circulation", ""),
@@ -179,12 +179,20 @@ def _run_plan(ctx: Context, compare: pd.DataFrame, compared: list) -> tuple[int,
 
 
 def _seeds_to_place(high: dict) -> str:
+    """The calibration seeds that would tell which side of the edge `high` lies on, as a plan."""
     phi = pd.Series(high["phi_values"], dtype=float).dropna()
     need = runs_for_difference(float(phi.std(ddof=1)), abs((90 - high["phi_w"]) / 2 - high["phi"]))
     return (f"{high['setting']}, its side of the edge: phi {high['phi']:.1f} deg against the edge's "
             f"{(90 - high['phi_w']) / 2:.1f} at SD {phi.std(ddof=1):.2g} needs "
             f"{calibration_seeds(need, len(phi), high.get('seed_core_s', np.nan))}, one cycle each "
             "(or a setting farther from the edge)")
+
+
+def _edge_words(label: str, edge: tuple) -> str:
+    """`label`, then a setting's 2 phi + phi_w (`_domain_edge`) with its interval, side and p, as the answer states it."""
+    value, p_edge, side, half = edge
+    return (f"{label} 2 phi + phi_w = {value:.1f}{_edge_interval(value, half)} deg ({side}"
+            + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
 
 
 def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, trend: pd.DataFrame | None = None,
@@ -198,11 +206,9 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
         return
     words, closes, settled, sides = [], [], False, []
     for c in compared:
-        high = c["high"]
-        edge, p_edge, side, half = c["edge"]
+        high, side = c["high"], c["edge"][2]
         sides.append(side)
-        text = (f"{high['setting']}: 2 phi + phi_w = {edge:.1f}{_edge_interval(edge, half)} deg ({side}"
-                + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
+        text = _edge_words(high["setting"] + ":", c["edge"])
         if c["flux"] is not None:
             fa, fb, ft = c["flux"]
             text += (f", bulk share of the circulation {_pm(fb)} against {_pm(fa)} at the base "
@@ -216,12 +222,9 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
         if side == "not known to lie on either side":
             closes.append(_seeds_to_place(high))
     for c in probed:
-        high = c["high"]
-        edge, p_edge, side, half = c["edge"]
+        high, side = c["high"], c["edge"][2]
         sides.append(side)
-        words.append(f"{high['setting']} (calibrated, no runs yet): 2 phi + phi_w = {edge:.1f}"
-                     f"{_edge_interval(edge, half)} deg ({side}"
-                     + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
+        words.append(_edge_words(high["setting"] + " (calibrated, no runs yet):", c["edge"]))
         if side == "outside the domain":
             cost = ""
             if plan is not None:
