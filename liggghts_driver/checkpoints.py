@@ -32,6 +32,7 @@ from .runfolder import (
     CHECKPOINT_GLOB,
     CHECKPOINT_TMP,
     CONTACTS_FILE,
+    DECK_FILE,
     FORCE_FILE,
     WALL_CONTACTS_FILE,
     atomic_path,
@@ -166,6 +167,7 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
         if step % spc or step >= d.cycle_steps:
             continue
         if _consistent(directory, scene, d, step):
+            _refuse_free_tilts(directory, scene)
             return Plan("extend" if done else "resume", step, step // spc)
     if done:
         raise InvalidInput(f"{directory}: the finished run has no checkpoint at its last cycle to extend from "
@@ -181,6 +183,21 @@ def plan_run(scene, d, directory: Path, old: dict | None, *, from_scratch: bool 
                            f"{', '.join(str(s // spc) for s in steps)}) its dumps and force series do not "
                            "reach, so it cannot resume; --from-scratch discards it and starts again")
     return Plan()
+
+
+def _refuse_free_tilts(directory: Path, scene) -> None:
+    """A cylinders checkpoint carries its bodies' turning flags: one written by a deck whose bodies
+    could tilt out of the plane (before each turned about y only, `tflag off on off`) would go on
+    with grains that tumble through the gap, so it is refused rather than continued."""
+    if scene.model.kind != "cylinders":
+        return
+    deck = Path(directory) / DECK_FILE
+    lines = [ln for ln in deck.read_text().splitlines() if "use_density" in ln] if deck.is_file() else []
+    free = [ln for ln in lines if "tflag off on off" not in ln]
+    if free or not lines:
+        raise InvalidInput(f"{directory}: its checkpoints were written by a deck ({DECK_FILE}) whose cylinder "
+                           "bodies may tilt out of the plate plane (no `tflag off on off`), and a restart keeps "
+                           "that; use --force (or --from-scratch) to run it again with bodies that turn about y only")
 
 
 def _series_files(scene) -> list[tuple[str, str]]:

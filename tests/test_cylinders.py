@@ -220,3 +220,24 @@ def test_a_turned_run_extended_from_its_checkpoint_keeps_its_turned_grains_in_th
     axis = _axes(xyz, cylinder_layout(longer))
     assert np.abs(axis[types == TYPE_TURNED, 1]).max() < np.sin(np.radians(1))  # the restart kept tflag
     assert np.abs(axis[types != TYPE_TURNED, 1]).min() > np.cos(np.radians(1))
+
+
+def test_a_checkpoint_whose_bodies_could_tilt_is_not_extended(turned_runs, tmp_path):
+    """A folder whose deck left the bodies free to tilt (as before every body turned about y only)
+    is refused, with its files kept, rather than extended with grains that tumble."""
+    import dataclasses
+    import shutil
+
+    from liggghts_driver.errors import InvalidInput
+
+    scene, _, run, _ = turned_runs[0.0]
+    folder = tmp_path / "run"
+    shutil.copytree(run, folder)
+    deck = folder / "in.deck"
+    deck.write_text(deck.read_text().replace(" tflag off on off", ""))
+    before = sorted(p.name for p in folder.iterdir())
+    longer = scene.replace(bulldozer=dataclasses.replace(scene.bulldozer, cycles=2))
+    with pytest.raises(InvalidInput, match=r"tflag off on off.*--force"):
+        run_scene(longer, folder, progress=False, after=after_run)
+    assert sorted(p.name for p in folder.iterdir()) == before
+    assert read_manifest(folder)["status"] == "done"
