@@ -23,6 +23,7 @@ class LogWatcher:
         self.max_kinetic_j: dict[str, float] = {}
         self.warnings: list[str] = []
         self.loop_seconds = 0.0
+        self.loop_seconds_by_stage: dict[str, float] = {}  # keyed by the stage a `run` belongs to
         self.particle_steps = 0
         self.stage: str | None = None
         self.stage_steps = 0            # steps the current stage runs, from its marker
@@ -50,6 +51,8 @@ class LogWatcher:
             return
         if m := LOOP.match(line):
             self.loop_seconds += float(m.group(1))
+            stage = self.stage or "setup"
+            self.loop_seconds_by_stage[stage] = self.loop_seconds_by_stage.get(stage, 0.0) + float(m.group(1))
             self.particle_steps += int(m.group(3)) * int(m.group(4))
             return
         if line.startswith("WARNING"):

@@ -462,7 +462,8 @@ def run_scene(scene, directory: str | Path, *, np: int | None = None, force: boo
     wall = time.perf_counter() - t0
     manifest.update(results, particle_steps=watcher.particle_steps,
                     particle_steps_per_s=round(watcher.particle_steps / wall, 1),
-                    liggghts_loop_s=round(watcher.loop_seconds, 3))
+                    liggghts_loop_s=round(watcher.loop_seconds, 3),
+                    liggghts_loop_s_by_stage={k: round(v, 3) for k, v in watcher.loop_seconds_by_stage.items()})
     finish("done")
     return _post_process(directory, manifest, after)
 

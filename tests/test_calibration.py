@@ -222,6 +222,7 @@ def test_calibration_seeds_run_side_by_side_as_a_study_that_a_second_call_goes_o
     seeds = [scene.model.seed, scene.model.seed + 1]
     assert first["n"] == 2 and not first["failed"]
     assert all(r["core_s"] > 0 for r in first["runs"])   # each seed's cost, for a plan that asks for more
+    assert all(0 < r["cycle_core_s"] < r["core_s"] for r in first["runs"])   # and its cycle's, fill and settling apart
     started = {s: read_manifest(out / f"seed{s}")["started"] for s in seeds}
     # the study's summary sits beside the seeds' folders, and no result files are written for them
     assert (out / "study.csv").is_file() and not (tmp_path / "results").exists()

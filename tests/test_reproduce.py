@@ -379,8 +379,8 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
              "bulldozer": {"rough_face": True}}
     forces = [(8.0, 0.25), (10.0, 0.22)]
     (folder / "seeds-rough-1-2.json").write_text(json.dumps({"scene": rough, "runs": [
-        {"phi_from_ratio_deg": 25.0, "P_passive_rel": 8.0, "P_active_rel": 0.25, "core_s": 100.0},
-        {"phi_from_ratio_deg": 27.0, "P_passive_rel": 10.0, "P_active_rel": 0.22, "core_s": 140.0}]}))
+        {"phi_from_ratio_deg": 25.0, "P_passive_rel": 8.0, "P_active_rel": 0.25, "core_s": 100.0, "cycle_core_s": 60.0},
+        {"phi_from_ratio_deg": 27.0, "P_passive_rel": 10.0, "P_active_rel": 0.22, "core_s": 140.0, "cycle_core_s": 70.0}]}))
     # the same friction as cylinders, half of them turned: another material, never pooled with the discs'
     shape = {**rough, "bulldozer": {"rough_face": True, "amplitude_m": 0.02}, "model": {"kind": "cylinders"},
              "grains": {"length_m": 0.005, "turned_fraction": 0.5}}
@@ -392,9 +392,10 @@ def test_a_study_names_its_calibration_and_the_report_reads_phi_from_its_seeds(t
     assert seed_core_s == {None: (), discs: (100.0, 140.0), cylinders: ()}   # only the seeds that record theirs
     assert source.endswith("results/pile-calibration")
     assert settings == {  # how the report names a calibrated material that has no runs of its own
-        discs: {"setting": "contact friction 42 deg, rolling 0.6, wall friction 42 deg, rough face", "phi_w": 42.0},
+        discs: {"setting": "contact friction 42 deg, rolling 0.6, wall friction 42 deg, rough face", "phi_w": 42.0,
+                "seed_cycle_core_s": 65.0},   # the median of its seeds' cycles
         cylinders: {"setting": "x0 = 20 mm, cylinders of L = 5 mm, 50% turned, contact friction 42 deg, rolling 0.6, "
-                               "wall friction 42 deg, rough face", "phi_w": 42.0}}
+                               "wall friction 42 deg, rough face", "phi_w": 42.0, "seed_cycle_core_s": pytest.approx(np.nan, nan_ok=True)}}
 
     from analysis.reports.context import calibrate
     ref = pd.DataFrame({"initial_slope_deg": 0.0, "lid_kg": 0.0, "material": [(26.6, 10.0, 0.0, False, "inplane", None, 0.0)] * 2
@@ -617,6 +618,12 @@ def test_question_4_names_a_probe_outside_the_domain_and_prices_its_runs(tmp_pat
     # 4 runs of 21 cycles, each cycle priced as a 1800 core-s seed: 42 core-hours at most
     assert "cylinders, outside the domain, its bulk share of the circulation against the base's: 4 runs of 21 " \
            "cycles, as resolved another setting, at most about 42 core-hours" in answer.closes
+    # where its seeds record their cycle's cost, a run is one seed and 20 cycles more at that cost:
+    # 4 x (1800 + 20 x 700) s = 17.6 core-hours
+    _localisation_answer(doc, pd.DataFrame({"setting": [], "core_s": []}), compared, None,
+                         [{**probed[0], "high": {**probed[0]["high"], "seed_cycle_core_s": 700.0}}], (4, 21))
+    assert "4 runs of 21 cycles, as resolved another setting, about 18 core-hours (fill and settling once a run, " \
+           "700 core-s a cycle)" in doc.answers[-1].closes
     # without a probe outside, the answer still asks for such a setting
     _localisation_answer(doc, pd.DataFrame({"setting": [], "core_s": []}), compared, None, [], (4, 21))
     assert doc.answers[-1].closes.startswith("a setting known (at 95%) to lie outside")

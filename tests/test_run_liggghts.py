@@ -37,6 +37,9 @@ def test_inplane_run_holds_every_grain_at_every_extreme(tiny_dict, tmp_path):
         assert (run / f).stat().st_size > 0, f
     assert m["liggghts_version"].startswith("Version LIGGGHTS-PUBLIC 3.8")
     assert m["particle_steps_per_s"] > 1e5 and m["wall_s"] > 0
+    by_stage = m["liggghts_loop_s_by_stage"]   # where the loop time went: fill, settling, the cycles
+    assert {"settle", "settle2", "cycles"} <= set(by_stage) and all(v > 0 for v in by_stage.values())
+    assert sum(by_stage.values()) == pytest.approx(m["liggghts_loop_s"], abs=0.01)
     frames = list(read_frames(run / "strobe.dump"))
     assert [f.step for f in frames] == [k * d.steps_per_half_cycle for k in range(5)]
     ids0 = frames[0].columns["id"]
@@ -242,6 +245,7 @@ def test_a_settled_packing_is_reused_by_a_run_with_another_stroke(tiny_dict, tmp
     assert second["status"] == "done" and second["grains"] == first["grains"]
     assert "stage=settle2" not in (tmp_path / "b" / "screen.txt").read_text()
     assert second["particle_steps"] < first["particle_steps"]
+    assert "settle" not in second["liggghts_loop_s_by_stage"] and "settle" in first["liggghts_loop_s_by_stage"]
     f0 = next(iter(read_frames(tmp_path / "b" / "strobe.dump")))
     np.testing.assert_array_equal(np.sort(f0.columns["id"]), np.sort(next(iter(read_frames(tmp_path / "a" / "strobe.dump"))).columns["id"]))
 

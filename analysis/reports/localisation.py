@@ -195,6 +195,20 @@ def _edge_words(label: str, edge: tuple) -> str:
             + (f", p = {p_edge:.2g} against 90" if np.isfinite(p_edge) else "") + ")")
 
 
+def _run_price(high: dict, runs: int, cycles: int) -> str:
+    """The core-hours of `runs` runs of `cycles` cycles of a calibrated setting, from its seeds: a
+    run is one seed (fill, settling, a cycle) and `cycles - 1` more cycles at the seeds' cycle cost;
+    where the seeds do not record their cycle's cost, each cycle is priced as a whole seed."""
+    seed, cycle = high.get("seed_core_s", np.nan), high.get("seed_cycle_core_s", np.nan)
+    if np.isfinite(seed) and np.isfinite(cycle):
+        hours = runs * (seed + (cycles - 1) * cycle) / 3600
+        return f", about {hours:.0f} core-hours (fill and settling once a run, {cycle:.0f} core-s a cycle)"
+    hours = runs * cycles * seed / 3600
+    if not np.isfinite(hours):
+        return ""
+    return f", at most about {hours:.0f} core-hours (each cycle priced as a whole calibration seed, fill included)"
+
+
 def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, trend: pd.DataFrame | None = None,
                          probed: list = (), plan: tuple[int, int] | None = None) -> None:
     """Question 4's row of the answers: settled where a setting known (at 95%) to lie outside the
@@ -229,10 +243,7 @@ def _localisation_answer(doc: "Doc", compare: pd.DataFrame, compared: list, tren
             cost = ""
             if plan is not None:
                 runs, cycles = plan
-                hours = runs * cycles * high.get("seed_core_s", np.nan) / 3600
-                cost = (f": {runs} runs of {cycles} cycles, as resolved another setting"
-                        + (f", at most about {hours:.0f} core-hours (each cycle priced as a whole calibration seed, "
-                           "fill included)" if np.isfinite(hours) else ""))
+                cost = f": {runs} runs of {cycles} cycles, as resolved another setting" + _run_price(high, runs, cycles)
             closes.append(f"{high['setting']}, outside the domain, its bulk share of the circulation against the "
                           "base's" + cost)
         elif side == "not known to lie on either side" and len(high["phi_values"]) >= 2:

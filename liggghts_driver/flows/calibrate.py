@@ -73,8 +73,10 @@ def measure_angles(scene: Scene, out_dir: Path, seeds: int = 3, progress: bool |
             why = f"run {manifest.get('status', 'not started')}: {manifest.get('reason') or 'no reason recorded'}"
         else:
             try:
-                # each seed's core-seconds (every attempt) cost the seeds a report asks for
-                rows.append({**measure(load(ingest_folder(folder))), "core_s": core_s_all_attempts(manifest)})
+                # each seed's core-seconds (every attempt) cost the seeds a report asks for, its
+                # cycle's (the last attempt's) what a longer run of the same pile adds per cycle
+                rows.append({**measure(load(ingest_folder(folder))), "core_s": core_s_all_attempts(manifest),
+                             "cycle_core_s": _cycle_core_s(manifest)})
             except (AnalysisError, ValueError) as exc:  # e.g. a force ratio no wedge gives: keep the others
                 why = str(exc)
         if why is not None:
@@ -125,3 +127,10 @@ def find_rolling_friction(scene: Scene, target_phi_deg: float, out_dir: Path, se
             return {"found": True, "rolling_friction": mid, "phi_deg": phi, "phi_err_deg": err, "history": history}
         lo, hi = (mid, hi) if phi < target_phi_deg else (lo, mid)
     return {"found": False, "history": history, "reason": f"no convergence in {max_iter} steps"}
+
+
+def _cycle_core_s(manifest: dict) -> float | None:
+    """Core-seconds of a one-cycle seed's cyclic stage (LIGGGHTS' loop time times its ranks), None
+    where the manifest does not split its loop time by stage."""
+    cycles = (manifest.get("liggghts_loop_s_by_stage") or {}).get("cycles")
+    return round(cycles * (manifest.get("np") or 1), 3) if cycles is not None else None

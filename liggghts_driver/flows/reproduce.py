@@ -183,7 +183,8 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, 
     seeds' forces (P_passive_rel, P_active_rel) by material alike, for the joint fit of phi and
     phi_w; the core-seconds of the seeds that record theirs, by material alike; where they were
     read from; and each named material's setting as the report names one without runs of its own
-    ({"setting": its stroke and `_material_words`, "phi_w": its contact wall friction (deg)}).
+    ({"setting": its stroke and `_material_words`, "phi_w": its contact wall friction (deg),
+    "seed_cycle_core_s": the median core-seconds of its seeds' one cycle, NaN where none records it}).
     ({}, {}, {}, "", {}) for a study without one."""
     if study.calibration is None:
         return {}, {}, {}, "", {}
@@ -196,6 +197,7 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, 
     forces: dict = {}
     core_s: dict = {}
     settings: dict = {}
+    cycle_core_s: dict = {}
     for f in files:
         data = json.loads(f.read_text())
         key = material_of(data["scene"]) if "scene" in data else None
@@ -209,6 +211,11 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, 
                                                   for r in data["runs"]
                                                   if r.get("P_passive_rel") is not None and r.get("P_active_rel") is not None)
         core_s[key] = core_s.get(key, ()) + tuple(float(r["core_s"]) for r in data["runs"] if r.get("core_s") is not None)
+        cycle_core_s[key] = cycle_core_s.get(key, ()) + tuple(float(r["cycle_core_s"]) for r in data["runs"]
+                                                              if r.get("cycle_core_s") is not None)
+    for key, setting in settings.items():
+        costs = cycle_core_s.get(key, ())
+        setting["seed_cycle_core_s"] = float(np.median(costs)) if costs else float("nan")
     return phi, forces, core_s, _display(folder), settings
 
 
