@@ -459,3 +459,65 @@ def test_a_start_run_longer_than_the_others_is_also_read_over_their_window_and_i
         f" (over cycles 10-21, as the shortest start: 17 +/- 0 (n = 4) deg; each run moved 1.25 +/- 1 (n = 4) deg "
         f"from that window to its own, paired t p = {p:.2g})")
     assert _earlier_window(runs, 20.0, per_cycle) == ""     # the shortest start itself
+
+
+def test_a_second_regime_is_tested_against_its_own_shaken_pile_and_the_base_against_its_own(tmp_path):
+    """The vibrated repose angle of a regime is its own pile's, shaken at its wall's x(t): Welch's t
+    against each start, paired where the shaken runs are a start's own settled piles; the base's
+    comparison and the figure keep each pile's shaken runs apart."""
+    from analysis.physics.coulomb import predict
+    from analysis.reports.slope import VIBRATED, _alternatives, _second_regime, _vibrated_repose
+
+    base = _starts({0.0: [6.0, 6.2, 6.4]}).assign(material="base", amplitude_m=0.02, period_s=1.0, drive="wall",
+                                                 speed=7e-4)
+    theory = predict(26.0, 10.0)   # beta_cyclic 23.2
+    slopes = {0.0: [18.0, 19.0, 17.0, 18.0], 30.0: [19.0, 18.0, 20.0, 19.0]}
+    runs = pd.DataFrame([{"run_id": f"s{s:g}-{k}", "seed": k + 1, "beta_steady_deg": b, "beta_initial_deg": s,
+                          "drive": "wall", "lid_kg": 0.0, "h0_nominal_m": 0.1, "length_m": 0.44, "initial_slope_deg": s,
+                          "steady_from_cycle": 10, "n_cycles": 20, "wall_s": 1000.0, "material": "strong",
+                          "amplitude_m": 0.02, "period_s": 1.0}
+                         for s, bs in slopes.items() for k, b in enumerate(bs)])
+    # the strong pile shaken from its 30 deg start (seeds 1-3, the same settled piles) holds 27-29 deg;
+    # the base pile's shaken runs hold 20 deg, and one strong run shaken harder is not the wall's motion
+    shaken = pd.DataFrame({"seed": [1, 2, 3, 1, 2, 1], "material": ["strong"] * 3 + ["base"] * 2 + ["strong"],
+                           "amplitude_m": [0.02] * 5 + [0.04], "period_s": [1.0] * 5 + [0.5],
+                           "beta_initial_deg": [30.0, 30.0, 30.0, 0.0, 0.0, 30.0],
+                           "beta_steady_deg": [27.0, 28.0, 29.0, 19.5, 20.5, 5.0], "speed": [1e-7] * 6})
+    per_cycle = {r: {"beta_deg": pd.Series(18.0, index=np.arange(20))} for r in runs["run_id"]}
+    materials = {"base": {"is_base": True, "theory": predict(14.0, 10.0), "setting": "base", "phi": 14.0,
+                          "phi_err": 0.5, "beta_cyclic_sd": 0.3, "starts": base, "runs": base},
+                 "strong": {"is_base": False, "setting": "strong", "phi": 26.0, "phi_err": 1.0, "theory": theory,
+                            "beta_cyclic_sd": 0.5, "runs": runs[runs["initial_slope_deg"] == 0], "starts": runs,
+                            "phi_values": np.full(30, 26.0)}}
+    ctx = Context(base, base, base, base, materials, per_cycle, {}, shaken, "results/shaken")
+    doc = _doc(tmp_path)
+    words, close, decided = _second_regime(doc, ctx)
+    welch = stats.ttest_ind(slopes[0.0], [27.0, 28.0, 29.0], equal_var=False).pvalue
+    paired = stats.ttest_rel(slopes[30.0][:3], [27.0, 28.0, 29.0]).pvalue
+    assert f"its vibrated repose angle 28 +/- 2.5 (n = 3) (Welch p = {welch:.2g})" in words, words
+    assert f"its vibrated repose angle 28 +/- 2.5 (n = 3) (the same 3 settled piles, paired: p = {paired:.2g})" in words
+    assert welch < 0.05 and paired < 0.05
+    steep = {n["key"]: n for n in doc.numbers}["regime[strong].beta_steady_deg.start_30"]
+    assert steep["p_against_vibrated_repose_angle"] == pytest.approx(paired)
+    # every start below all three alternatives, 4 runs each: decided, none of them
+    assert decided is True and "so none of them: each excluded at every start" in words
+    # the figure draws each pile's own shaken slope
+    groups = {g[0]: g[2] for g in _alternatives(ctx, base)}
+    assert groups["strong"][VIBRATED] == pytest.approx((28.0, 1 / np.sqrt(3)))
+    assert groups["flat start"][VIBRATED] == pytest.approx((20.0, 0.5))
+    # the base's starts against the base pile's shaken runs only
+    tests = []
+    assert "vibrated repose angle 20 +/- 6.4 (n = 2) deg" in _vibrated_repose(_doc(tmp_path), ctx, base, tests)
+    # with the strong pile's shaken runs at its starts' slope, the others excluded, the regime tracks it
+    # where each start is shown within half its distance to beta_cyclic (TOST against the shaken pile)
+    ctx.repose.loc[:2, "beta_steady_deg"] = [18.5, 19.5, 18.0]
+    words, close, decided = _second_regime(doc := _doc(tmp_path), ctx)
+    assert decided is True and "so vibrated repose angle at every start, within +/- " in words
+    near = {n["key"]: n for n in doc.numbers}["regime[strong].near_vibrated repose angle.start_0"]
+    assert near["within"] and near["margin_deg"] == pytest.approx((theory["beta_cyclic_deg"] - 56 / 3) / 2)
+    # spread wide, the shaken pile is not excluded and not shown near: runs per ensemble for both sides
+    ctx.repose.loc[:2, "beta_steady_deg"] = [14.0, 19.0, 24.0]
+    words, close, decided = _second_regime(_doc(tmp_path), ctx)
+    assert decided is False and "tracking vibrated repose angle is not settled" in words
+    assert "strong: vibrated repose angle within +/- 2.1 deg at every start (TOST): the flat start: no number of " \
+           "runs: the shaken pile's own uncertainty (2.9) must shrink" in close

@@ -106,10 +106,22 @@ def gamma(amplitude_m, period_s):
     return 0.5 * np.asarray(amplitude_m, float) * (2 * np.pi / np.asarray(period_s, float)) ** 2 / GRAVITY_M_S2
 
 
+VIBRATED = "vibrated repose angle"
+
+
 def _at_the_walls_motion(shaken: pd.DataFrame, starts: pd.DataFrame) -> pd.DataFrame:
-    """The shaken runs whose box moves as the starts' wall does (same stroke and period)."""
-    x0, period = float(starts["amplitude_m"].iloc[0]), float(starts["period_s"].iloc[0])
-    return shaken[np.isclose(shaken["amplitude_m"], x0) & np.isclose(shaken["period_s"], period)]
+    """The shaken runs of the starts' material whose box moves as the starts' wall does (same
+    stroke and period)."""
+    return _of_material(shaken, starts)[lambda d: np.isclose(d["amplitude_m"], float(starts["amplitude_m"].iloc[0]))
+                                        & np.isclose(d["period_s"], float(starts["period_s"].iloc[0]))]
+
+
+def _of_material(shaken: pd.DataFrame, starts: pd.DataFrame) -> pd.DataFrame:
+    """The shaken runs of the starts' material (`material`, as `flows.reproduce.material_of` keys it)."""
+    if "material" not in shaken or "material" not in starts:
+        return shaken
+    material = starts["material"].iloc[0]
+    return shaken[[m == material for m in shaken["material"]]]
 
 
 def _shaken_by_acceleration(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> None:
@@ -121,7 +133,8 @@ def _shaken_by_acceleration(doc: "Doc", ctx: Context, starts: pd.DataFrame) -> N
     atan(Gamma) (at least 0: beyond atan(Gamma) = phi_s both half cycles fail and the surface flows
     flat) and the slope it settled at (a pile already below it does not move). Only where the shaken
     runs hold more than one acceleration."""
-    shaken = ctx.repose.assign(gamma=gamma(ctx.repose["amplitude_m"], ctx.repose["period_s"]))
+    shaken = _of_material(ctx.repose, starts)
+    shaken = shaken.assign(gamma=gamma(shaken["amplitude_m"], shaken["period_s"]))
     if shaken["gamma"].round(4).nunique() < 2:
         return
     own = _at_the_walls_motion(shaken, starts)
@@ -359,17 +372,20 @@ def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Seri
     if ctx.repose is not None:
         shaken = _at_the_walls_motion(ctx.repose, starts)["beta_steady_deg"].dropna()
         if len(shaken) > 1:
-            base["vibrated repose angle"] = (float(shaken.mean()), _sem(shaken))
+            base[VIBRATED] = (float(shaken.mean()), _sem(shaken))
     groups = [(f"{_start_label(s)} start", g["beta_steady_deg"].dropna(), base)
               for s, g in starts.groupby("initial_slope_deg")]
     for mat in ctx.materials.values():
         if mat["is_base"] or mat["theory"] is None:
             continue
+        alternatives = of(mat)
+        if (shaken := _regime_shaken(ctx, _wall_driven(mat))) is not None:
+            alternatives[VIBRATED] = (float(shaken.mean()), _sem(shaken))
         for slope, g in _wall_driven(mat).groupby("initial_slope_deg"):
             g = g["beta_steady_deg"].dropna()
             if len(g):
                 groups.append((mat["setting"].replace(", ", "\n") + (f"\n{slope:g} deg start" if slope else ""),
-                               g, of(mat)))
+                               g, alternatives))
     return groups
 
 
@@ -418,10 +434,18 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
         cyclic = not t["cyclic_reason"]
         beta_c, sd = (t["beta_cyclic_deg"], mat["beta_cyclic_sd"]) if cyclic else (float("nan"), float("nan"))
         alternatives = ([("beta_cyclic", beta_c, sd)] if cyclic else []) + [("phi", phi, phi_se)]
+        shaken = _regime_shaken(ctx, runs)
+        if shaken is not None:
+            alternatives.append((VIBRATED, float(shaken.mean()), _sem(shaken)))
         per_start, tested = [], {name: [] for name, _, _ in alternatives}   # (values, mean - it, its SD, p)
         for slope, v in by_start.items():
             parts = []
             for name, target, target_sd in alternatives:
+                if name == VIBRATED:
+                    p, said = _against_shaken(v, shaken, runs[runs["initial_slope_deg"] == slope], ctx.repose, runs)
+                    tested[name].append((v, float(v.mean() - target), target_sd, p))
+                    parts.append(f"{name} {_pm(shaken)}{said}")
+                    continue
                 p = (compare_to_theory(v, target, target_sd).p_value if len(v) > 1 and np.isfinite(target_sd)
                      else float("nan"))
                 tested[name].append((v, float(v.mean() - target), target_sd, p))
@@ -433,7 +457,7 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             parts += _against_joint(v, mat.get("joint"))
             doc.number(f"regime[{mat['setting']}].beta_steady_deg.start_{slope:g}", v, "deg",
                        beta_cyclic_deg=beta_c if cyclic else None, phi_deg=phi,
-                       **{f"p_against_{name}": (t[-1][3] if np.isfinite(t[-1][3]) else None)
+                       **{f"p_against_{name.replace(' ', '_')}": (t[-1][3] if np.isfinite(t[-1][3]) else None)
                           for name, t in tested.items()})
             per_start.append(f"{_start_label(slope)} start {_pm(v)} deg{_window(runs, slope)}"
                              + _earlier_window(runs, slope, ctx.per_cycle)
@@ -457,11 +481,12 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             # where the starts differ, whether the lowest climbs decides before any alternative's runs
             open_ = [f"{name} for {len(rows)} of {len(tested[name])} starts"
                      + ("" if differ else ", it holds at every start: the others to exclude" if name == sole
-                        else ", " + _close_open_starts(rows, core, mat)) for name, rows in still.items()]
+                        else ", " + _close_open_starts(rows, core, mat, shaken if name == VIBRATED else None))
+                     for name, rows in still.items()]
             few = p_agree >= 0.05 and min(map(len, by_start.values())) < 4
             decided.append(not open_ or (len(holds) == len(open_) == 1 and p_agree >= 0.05 and not few))
             if decided[-1] and open_:   # one holds, the others excluded: is it shown near each start?
-                near, far = _near_every_start(doc, mat, holds[0], alternatives, by_start, core)
+                near, far = _near_every_start(doc, mat, holds[0], alternatives, by_start, core, shaken)
                 decided[-1] = not far
                 words[-1] += f"; {near}"
                 if far:
@@ -493,7 +518,8 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             "; ".join(closes + ([] if sloped else unmeasured)), all(decided) if decided else None)
 
 
-def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, core_s: float) -> tuple[str, str]:
+def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, core_s: float,
+                      shaken: pd.Series | None = None) -> tuple[str, str]:
     """An alternative that no start excludes while every start excludes the others is only
     consistent with the slope; that the slope tracks it takes each start shown within a margin
     of it (`equivalence_to_theory`, TOST at 5%), the margin half its distance to the nearest other
@@ -505,16 +531,19 @@ def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, 
     if len(targets) < 2:   # no other alternative to set a margin by
         return f"so {sole} at every start, the only alternative tested", ""
     nearest, margin = _nearest(sole, {name: t for name, (t, _) in targets.items()})
-    tests = {s: equivalence_to_theory(v, target, target_sd, margin) for s, v in by_start.items()}
+    tests = {s: (equivalence_of_means(v, shaken, margin) if sole == VIBRATED else
+                 equivalence_to_theory(v, target, target_sd, margin)) for s, v in by_start.items()}
     _record_near(doc, f"regime[{mat['setting']}].near_{sole}", tests)
     rule = (f"within +/- {margin:.2g} deg of it, half its distance to {nearest} (each start's mean less {sole}, "
             f"its 90% interval with {sole}'s uncertainty: {_each_start(tests)})")
     far = {s: e for s, e in tests.items() if not e.within}
     if not far:
         return f"so {sole} at every start, {rule}, the others excluded at every start", ""
-    plans = "; ".join(f"the {_start_label(s)} start: " + close_equivalence([by_start[s]], e.difference, margin, target_sd,
-                                                                           core_s, **_seeds_of(mat))
-                      for s, e in far.items())
+    plans = "; ".join(f"the {_start_label(s)} start: " + (
+        close_equivalence([by_start[s]], e.difference, margin, target_sd, core_s, reference="the shaken pile")
+        if sole == VIBRATED else
+        close_equivalence([by_start[s]], e.difference, margin, target_sd, core_s, **_seeds_of(mat)))
+        for s, e in far.items())
     return (f"consistent with {sole} at every start and the others excluded at every start, but shown {rule} at "
             f"{len(tests) - len(far)} of {len(tests)} starts only: tracking {sole} is not settled",
             f"{sole} within +/- {margin:.2g} deg at every start (TOST): {plans}")
@@ -624,12 +653,39 @@ def _starts_differ(by_start: dict, drifts, p_agree: float) -> tuple[str, str] | 
                "would make the start-dependence a finding"))
 
 
-def _close_open_starts(rows, core_s: float, mat) -> str:
+def _close_open_starts(rows, core_s: float, mat, shaken: pd.Series | None = None) -> str:
     """The runs per start that would resolve an alternative's smallest difference still open, from
     the starts not yet differing from it: `rows` of (values, mean - alternative, its SD, p); or
-    the calibration seeds of `mat` (the regime's material) its uncertainty asks for first."""
-    return close_against_theory([v for v, _, _, _ in rows], min(abs(d) for _, d, _, _ in rows), rows[0][2], core_s,
-                                **_seeds_of(mat))
+    the calibration seeds of `mat` (the regime's material) its uncertainty asks for first. Against
+    the shaken pile (`shaken`, its steady slopes) both sides are ensembles: the runs per ensemble."""
+    groups, delta = [v for v, _, _, _ in rows], min(abs(d) for _, d, _, _ in rows)
+    if shaken is not None:
+        return close_difference(groups + [shaken], delta, core_s, ensembles=len(groups) + 1)
+    return close_against_theory(groups, delta, rows[0][2], core_s, **_seeds_of(mat))
+
+
+def _regime_shaken(ctx: Context, runs: pd.DataFrame) -> pd.Series | None:
+    """The steady slopes of a regime's own pile shaken in its box at its wall's x(t) (the vibrated
+    repose angle of that regime), None with fewer than 2."""
+    if ctx.repose is None or ctx.repose.empty:
+        return None
+    v = _at_the_walls_motion(ctx.repose, runs)["beta_steady_deg"].dropna()
+    return v if len(v) >= 2 else None
+
+
+def _against_shaken(v: pd.Series, shaken: pd.Series, start: pd.DataFrame, repose: pd.DataFrame,
+                    runs: pd.DataFrame) -> tuple[float, str]:
+    """A start's steady slopes against its regime's shaken pile: Welch's t, paired where the shaken
+    runs are this start's own settled piles (`_same_piles`); (p, its words)."""
+    if len(v) < 2:
+        return float("nan"), f" (n = {len(v)}: untested)"
+    own = _at_the_walls_motion(repose, runs)[["seed", "beta_initial_deg", "beta_steady_deg"]]
+    pairs = _same_piles(start, own.dropna())
+    if pairs is not None:
+        test = stats.ttest_rel(pairs["wall"], pairs["shaken"])
+        return float(test.pvalue), f" (the same {len(pairs)} settled piles, paired: p = {test.pvalue:.2g})"
+    test = stats.ttest_ind(v, shaken, equal_var=False)
+    return float(test.pvalue), f" (Welch p = {test.pvalue:.2g})"
 
 
 def _seeds_of(mat) -> dict:

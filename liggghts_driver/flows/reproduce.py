@@ -219,13 +219,14 @@ def calibration_phi(study: Study, root=DEFAULT_ROOT) -> tuple[dict, dict, dict, 
     return phi, forces, core_s, _display(folder), settings
 
 
-REPOSE_COLUMNS = ("seed", "amplitude_m", "period_s", "beta_initial_deg", "beta_steady_deg", "speed")
+REPOSE_COLUMNS = ("seed", "material", "amplitude_m", "period_s", "beta_initial_deg", "beta_steady_deg", "speed")
 
 
 def repose_runs(study: Study, root=DEFAULT_ROOT) -> tuple[pd.DataFrame | None, str]:
     """The measured runs of the study's shaken-box study (`repose` in the study file:
     `<root>/results/<name>/*.json`, records measured by `embankment reproduce` of that study), one
-    row each: seed, the box's stroke (m) and period (s), slope after settling and steady slope
+    row each: seed, material (`material_of` its scene: the report compares each regime's starts with
+    its own pile's), the box's stroke (m) and period (s), slope after settling and steady slope
     (deg), convection speed (m per cycle); and where they were read from. (None, "") for a study
     without one."""
     if study.repose is None:
@@ -239,10 +240,10 @@ def repose_runs(study: Study, root=DEFAULT_ROOT) -> tuple[pd.DataFrame | None, s
         row, _, _ = from_record(rec["measured"])
         if np.isfinite(row.get("beta_steady_deg", np.nan)):
             drive = rec["scene"]["bulldozer"]
-            rows.append({"seed": rec["scene"].get("model", {}).get("seed"),
+            rows.append({"seed": rec["scene"].get("model", {}).get("seed"), "material": material_of(rec["scene"]) if "material" in rec["scene"] else None,
                          "amplitude_m": float(drive.get("amplitude_m", np.nan)),
                          "period_s": float(drive.get("period_s", np.nan)),
-                         **{k: float(row.get(k, np.nan)) for k in REPOSE_COLUMNS[3:]}})
+                         **{k: float(row.get(k, np.nan)) for k in REPOSE_COLUMNS[4:]}})
     if not rows:
         raise FileNotFoundError(f"study {study.name}: repose = {study.repose!r} names {folder}, which holds no "
                                 "measured run with bulldozer.drive = box (embankment reproduce --study ... of it)")
