@@ -369,18 +369,16 @@ def _alternatives(ctx: Context, starts: pd.DataFrame) -> list[tuple[str, pd.Seri
         return out
 
     base = of(ctx.base)
-    if ctx.repose is not None:
-        shaken = _at_the_walls_motion(ctx.repose, starts)["beta_steady_deg"].dropna()
-        if len(shaken) > 1:
-            base[VIBRATED] = (float(shaken.mean()), _sem(shaken))
+    if (own := _regime_shaken(ctx, starts)) is not None:
+        base[VIBRATED] = (float(own["beta_steady_deg"].mean()), _sem(own["beta_steady_deg"]))
     groups = [(f"{_start_label(s)} start", g["beta_steady_deg"].dropna(), base)
               for s, g in starts.groupby("initial_slope_deg")]
     for mat in ctx.materials.values():
         if mat["is_base"] or mat["theory"] is None:
             continue
         alternatives = of(mat)
-        if (shaken := _regime_shaken(ctx, _wall_driven(mat))) is not None:
-            alternatives[VIBRATED] = (float(shaken.mean()), _sem(shaken))
+        if (own := _regime_shaken(ctx, _wall_driven(mat))) is not None:
+            alternatives[VIBRATED] = (float(own["beta_steady_deg"].mean()), _sem(own["beta_steady_deg"]))
         for slope, g in _wall_driven(mat).groupby("initial_slope_deg"):
             g = g["beta_steady_deg"].dropna()
             if len(g):
@@ -434,7 +432,8 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
         cyclic = not t["cyclic_reason"]
         beta_c, sd = (t["beta_cyclic_deg"], mat["beta_cyclic_sd"]) if cyclic else (float("nan"), float("nan"))
         alternatives = ([("beta_cyclic", beta_c, sd)] if cyclic else []) + [("phi", phi, phi_se)]
-        shaken = _regime_shaken(ctx, runs)
+        own = _regime_shaken(ctx, runs)
+        shaken = own["beta_steady_deg"] if own is not None else None
         if shaken is not None:
             alternatives.append((VIBRATED, float(shaken.mean()), _sem(shaken)))
         per_start, tested = [], {name: [] for name, _, _ in alternatives}   # (values, mean - it, its SD, p)
@@ -442,7 +441,7 @@ def _second_regime(doc: "Doc", ctx: Context) -> tuple[str, str, bool | None]:
             parts = []
             for name, target, target_sd in alternatives:
                 if name == VIBRATED:
-                    p, said = _against_shaken(v, shaken, runs[runs["initial_slope_deg"] == slope], ctx.repose, runs)
+                    p, said = _against_shaken(v, runs[runs["initial_slope_deg"] == slope], own)
                     tested[name].append((v, float(v.mean() - target), target_sd, p))
                     parts.append(f"{name} {_pm(shaken)}{said}")
                     continue
@@ -539,11 +538,10 @@ def _near_every_start(doc: "Doc", mat, sole: str, alternatives, by_start: dict, 
     far = {s: e for s, e in tests.items() if not e.within}
     if not far:
         return f"so {sole} at every start, {rule}, the others excluded at every start", ""
-    plans = "; ".join(f"the {_start_label(s)} start: " + (
-        close_equivalence([by_start[s]], e.difference, margin, target_sd, core_s, reference="the shaken pile")
-        if sole == VIBRATED else
-        close_equivalence([by_start[s]], e.difference, margin, target_sd, core_s, **_seeds_of(mat)))
-        for s, e in far.items())
+    against = {"reference": "the shaken pile"} if sole == VIBRATED else _seeds_of(mat)
+    plans = "; ".join(f"the {_start_label(s)} start: "
+                      + close_equivalence([by_start[s]], e.difference, margin, target_sd, core_s, **against)
+                      for s, e in far.items())
     return (f"consistent with {sole} at every start and the others excluded at every start, but shown {rule} at "
             f"{len(tests) - len(far)} of {len(tests)} starts only: tracking {sole} is not settled",
             f"{sole} within +/- {margin:.2g} deg at every start (TOST): {plans}")
@@ -664,27 +662,26 @@ def _close_open_starts(rows, core_s: float, mat, shaken: pd.Series | None = None
     return close_against_theory(groups, delta, rows[0][2], core_s, **_seeds_of(mat))
 
 
-def _regime_shaken(ctx: Context, runs: pd.DataFrame) -> pd.Series | None:
-    """The steady slopes of a regime's own pile shaken in its box at its wall's x(t) (the vibrated
-    repose angle of that regime), None with fewer than 2."""
+def _regime_shaken(ctx: Context, runs: pd.DataFrame) -> pd.DataFrame | None:
+    """The runs of a regime's own pile shaken in its box at its wall's x(t) (the vibrated repose
+    angle of that regime: seed, beta_initial_deg, beta_steady_deg), None with fewer than 2."""
     if ctx.repose is None or ctx.repose.empty:
         return None
-    v = _at_the_walls_motion(ctx.repose, runs)["beta_steady_deg"].dropna()
-    return v if len(v) >= 2 else None
+    own = _at_the_walls_motion(ctx.repose, runs)[["seed", "beta_initial_deg", "beta_steady_deg"]]
+    own = own.dropna(subset=["beta_steady_deg"])
+    return own if len(own) >= 2 else None
 
 
-def _against_shaken(v: pd.Series, shaken: pd.Series, start: pd.DataFrame, repose: pd.DataFrame,
-                    runs: pd.DataFrame) -> tuple[float, str]:
-    """A start's steady slopes against its regime's shaken pile: Welch's t, paired where the shaken
-    runs are this start's own settled piles (`_same_piles`); (p, its words)."""
+def _against_shaken(v: pd.Series, start: pd.DataFrame, own: pd.DataFrame) -> tuple[float, str]:
+    """A start's steady slopes `v` (its runs `start`) against its regime's shaken runs `own`:
+    Welch's t, paired where they are this start's own settled piles (`_same_piles`); (p, its words)."""
     if len(v) < 2:
         return float("nan"), f" (n = {len(v)}: untested)"
-    own = _at_the_walls_motion(repose, runs)[["seed", "beta_initial_deg", "beta_steady_deg"]]
-    pairs = _same_piles(start, own.dropna())
+    pairs = _same_piles(start, own)
     if pairs is not None:
         test = stats.ttest_rel(pairs["wall"], pairs["shaken"])
         return float(test.pvalue), f" (the same {len(pairs)} settled piles, paired: p = {test.pvalue:.2g})"
-    test = stats.ttest_ind(v, shaken, equal_var=False)
+    test = stats.ttest_ind(v, own["beta_steady_deg"], equal_var=False)
     return float(test.pvalue), f" (Welch p = {test.pvalue:.2g})"
 
 
