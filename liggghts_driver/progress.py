@@ -22,7 +22,6 @@ class LogWatcher:
         self.max_overlap_m: dict[str, float] = {}
         self.max_kinetic_j: dict[str, float] = {}
         self.warnings: list[str] = []
-        self.loop_seconds = 0.0
         self.loop_seconds_by_stage: dict[str, float] = {}  # keyed by the stage a `run` belongs to
         self.particle_steps = 0
         self.stage: str | None = None
@@ -50,7 +49,6 @@ class LogWatcher:
                 self.bar.set_description(stage)
             return
         if m := LOOP.match(line):
-            self.loop_seconds += float(m.group(1))
             stage = self.stage or "setup"
             self.loop_seconds_by_stage[stage] = self.loop_seconds_by_stage.get(stage, 0.0) + float(m.group(1))
             self.particle_steps += int(m.group(3)) * int(m.group(4))
@@ -77,6 +75,11 @@ class LogWatcher:
             if self.stage == "cycles" and self.steps_per_cycle:
                 self.bar.set_postfix_str(f"cycle {step / self.steps_per_cycle:.2f}", refresh=False)
             self.bar.refresh()
+
+    @property
+    def loop_seconds(self) -> float:
+        """LIGGGHTS' loop seconds of every `run`, all stages."""
+        return sum(self.loop_seconds_by_stage.values())
 
     @property
     def steps_run(self) -> int:
