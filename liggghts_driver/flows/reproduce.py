@@ -240,7 +240,8 @@ def repose_runs(study: Study, root=DEFAULT_ROOT) -> tuple[pd.DataFrame | None, s
         row, _, _ = from_record(rec["measured"])
         if np.isfinite(row.get("beta_steady_deg", np.nan)):
             drive = rec["scene"]["bulldozer"]
-            rows.append({"seed": rec["scene"].get("model", {}).get("seed"), "material": material_of(rec["scene"]) if "material" in rec["scene"] else None,
+            rows.append({"seed": rec["scene"].get("model", {}).get("seed"),
+                         "material": material_of(rec["scene"]) if "material" in rec["scene"] else None,
                          "amplitude_m": float(drive.get("amplitude_m", np.nan)),
                          "period_s": float(drive.get("period_s", np.nan)),
                          **{k: float(row.get(k, np.nan)) for k in REPOSE_COLUMNS[4:]}})

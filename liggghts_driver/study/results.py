@@ -24,8 +24,8 @@ RESULTS_DIR = "results"
 KEPT = ("status", "scene", "scene_sha256", "derived", "np", "host", "started", "ended", "wall_s",
         "liggghts_version", "previous_attempts", "packing_source", "resumed_from_cycle",
         "extended_from_cycle", "grains", "frames", "max_overlap_rel", "overlap_cycles", "warnings",
-        "particle_steps", "particle_steps_per_s", "liggghts_loop_s", "liggghts_loop_s_by_stage", "steady", "until_steady", "provenance",
-        "metrics")
+        "particle_steps", "particle_steps_per_s", "liggghts_loop_s", "liggghts_loop_s_by_stage", "steady",
+        "until_steady", "provenance", "metrics")
 
 
 def results_dir(study: Study, root: str | Path = DEFAULT_ROOT) -> Path:
