@@ -5,6 +5,13 @@ given as mean +/- Student-t 95% with n; the paper-size runs one by one, and the 
 of the small pile's run-to-run SD (with one paper-size run, that is all a comparison can say:
 no interval for the large pile's own scatter).
 
+At the same stroke the two piles differ in x0/h0. The second comparison holds x0/h0 fixed: the small
+pile's sweep read at the paper-size pile's x0/h0 (a least-squares line through its runs at the two
+strokes around it, against log x0: of log y for a positive magnitude, of y for an angle or a share,
+`analysis.physics.statistics.line_at`), its lengths scaled by the ratio of the depths. Were the pile
+self-similar in h0 (the grain size not mattering), the two would agree to within the line's
+scatter; what differs measures the grain size's effect at the paper's size.
+
     .venv/bin/python bench/scale_check.py            # prints the Markdown table
     .venv/bin/python bench/scale_check.py --write    # and writes docs/campaign-scale-check.md (+ .json)
 """
@@ -15,10 +22,11 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from analysis.io.atomic import write_text_atomic
-from analysis.physics.statistics import t_interval
+from analysis.physics.statistics import line_at, t_interval
 from analysis.reports.lid import OBSERVABLES
 from analysis.reports.localisation import slope_drift
 from analysis.reports.records import from_record
@@ -32,23 +40,37 @@ STROKE_M = 0.02
 # the observables compared (names, units and scales: analysis.reports.lid.OBSERVABLES)
 COMPARED = ("n_cycles", "beta_steady_deg", "alpha_push_deg", "alpha_pull_deg", "P_max_rel_steady", "speed",
             "roll_flux", "flux_wall", "flux_surface", "flux_band", "bulk_flux_share", "D_xx", "peclet_flowing")
+# at the same x0/h0: the power of h0 each observable scales with in a pile self-similar in h0, and
+# whether it is a positive magnitude (read on log y) or an angle or a share (read on y)
+SELF_SIMILAR = {"beta_steady_deg": (0, False), "alpha_push_deg": (0, False), "alpha_pull_deg": (0, False),
+                "P_max_rel_steady": (0, True), "speed": (1, True), "roll_flux": (2, True), "flux_wall": (2, True),
+                "flux_surface": (2, True), "flux_band": (2, True), "bulk_flux_share": (0, False),
+                "D_xx": (2, True), "peclet_flowing": (0, True)}
 
 
 def rows_of(study_name: str) -> pd.DataFrame:
-    """One row per recorded run of the study's stroke sweep (flat, free, base material: `roles`)
-    at the stroke, with its cost."""
+    """One row per recorded run of the study's stroke sweep (flat, free, base material: `roles`),
+    with its stroke, nominal depth and cost."""
     study = load_study(STUDIES / f"{study_name}.toml")
-    table = roles(study)
-    chosen = set(table.loc[table["sweep"] & (table["amplitude_m"] == STROKE_M), "run_id"])
+    table = roles(study).set_index("run_id")
+    chosen = table.index[table["sweep"]]
     records, _ = study_records(study)
     rows, per_cycle = [], {}
     for run_id, rec in records.items():
         if run_id not in chosen or "measured" not in rec:
             continue
         row, per_cycle[run_id], _ = from_record(rec["measured"])
-        rows.append({"run_id": run_id, "grains": rec.get("grains"), "core_s": core_s_all_attempts(rec), **row})
+        rows.append({"run_id": run_id, "amplitude_m": table.at[run_id, "amplitude_m"],
+                     "h0_nominal_m": table.at[run_id, "h0_nominal_m"], "grains": rec.get("grains"),
+                     "core_s": core_s_all_attempts(rec), **row})
+    if not rows:
+        raise SystemExit(f"{study_name}: no run of its stroke sweep has a result file under runs/results/{study_name}/")
     table = pd.DataFrame(rows)
     return table.assign(beta_drift_deg_per_cycle=slope_drift(per_cycle, table))
+
+
+def at_stroke(rows: pd.DataFrame, stroke_m: float = STROKE_M) -> pd.DataFrame:
+    return rows[np.isclose(rows["amplitude_m"], stroke_m)].reset_index(drop=True)
 
 
 def compare(small: pd.DataFrame, large: pd.DataFrame) -> list[dict]:
@@ -65,6 +87,72 @@ def compare(small: pd.DataFrame, large: pd.DataFrame) -> list[dict]:
             if entry["small_sd"] else []
         out.append(entry)
     return out
+
+
+def at_relative_stroke(sweep: pd.DataFrame, large: pd.DataFrame) -> tuple[list[dict], dict]:
+    """Each SELF_SIMILAR observable of the small pile's sweep read at the paper-size run's x0/h0
+    (through its runs at the two strokes around it) and scaled by the depths' ratio, against the
+    paper-size run(s): the line's value with its t 95% interval, and each run's difference in
+    units of the line's residual SD (on log y for a magnitude)."""
+    h0_small, h0_large = float(sweep["h0_nominal_m"].median()), float(large["h0_nominal_m"].median())
+    target = STROKE_M * h0_small / h0_large   # the small pile's stroke at the large one's x0/h0
+    strokes = np.sort(sweep["amplitude_m"].unique())
+    below, above = strokes[strokes <= target], strokes[strokes >= target]
+    where = {"h0_small_m": h0_small, "h0_large_m": h0_large, "x0_over_h0": STROKE_M / h0_large,
+             "small_stroke_m": target}
+    if not (len(below) and len(above)):
+        return [], where
+    pair = [float(below.max()), float(above.min())]
+    where["small_strokes_m"] = pair
+    near = sweep[np.isin(sweep["amplitude_m"], pair)]
+    out = []
+    for col, (power, magnitude) in SELF_SIMILAR.items():
+        name, unit, scale = OBSERVABLES[col]
+        x = np.log(near["amplitude_m"].to_numpy(float))
+        y = pd.to_numeric(near[col], errors="coerce").to_numpy(float) * scale
+        ok = np.isfinite(y) & (y > 0 if magnitude else True)
+        big = pd.to_numeric(large[col], errors="coerce").dropna().to_numpy(float) * scale
+        if ok.sum() < 3 or np.unique(x[ok]).size < 2:
+            continue
+        factor = (h0_large / h0_small) ** power
+        iv = line_at(x[ok], np.log(y[ok] * factor) if magnitude else y[ok], math.log(target))
+        back = np.exp if magnitude else (lambda v: v)
+        read = [float(back(iv.mean - iv.half_width)), float(back(iv.mean)), float(back(iv.mean + iv.half_width))]
+        big = big[big > 0] if magnitude else big
+        diffs = [float(((np.log(v) if magnitude else v) - iv.mean) / iv.sd) for v in big]
+        # the power of h0 that would carry the small pile's value onto each paper-size run, with the
+        # line's interval only (one paper-size run has no scatter of its own to add)
+        ln_ratio = math.log(h0_large / h0_small)
+        matching = [[float(power + (math.log(v) - iv.mean + sign * iv.half_width) / ln_ratio) for sign in (-1, 0, 1)]
+                    for v in big] if magnitude else []
+        out.append({"observable": name, "column": col, "unit": unit, "h0_power": power, "on_log": magnitude,
+                    "n": iv.n, "small_at_x0_over_h0": read[1], "small_ci95": [read[0], read[2]],
+                    "residual_sd": iv.sd, "large_values": big.tolist(), "large_minus_small_in_sd": diffs,
+                    "matching_h0_power": matching})
+    return out, where
+
+
+def relative_markdown(entries: list[dict], where: dict) -> str:
+    if not entries:
+        return (f"The small pile's sweep does not reach x0/h0 = {where['x0_over_h0']:.3f} "
+                f"(x0 = {where['small_stroke_m'] * 1e3:.1f} mm on it): no comparison at the same x0/h0.\n")
+    lo, hi = (v * 1e3 for v in where["small_strokes_m"])
+    lines = [f"At the same x0/h0 = {where['x0_over_h0']:.3f}: the small pile read at x0 = "
+             f"{where['small_stroke_m'] * 1e3:.1f} mm through its runs at {lo:g} and {hi:g} mm, its lengths "
+             f"scaled by h0 = {where['h0_large_m'] * 1e3:g} / {where['h0_small_m'] * 1e3:g} mm (speed by that "
+             "ratio, fluxes and D by its square); the difference is in units of the line's residual SD, on "
+             "log y for a magnitude. The last column is the power of h0 that would carry the small pile's value "
+             "onto the paper-size run (95%: the line's interval only; one run has no scatter of its own).", "",
+             "| observable | unit | small pile at that x0/h0, scaled (95%, n) | paper-size run(s) | "
+             "difference (residual SDs) | h0 power assumed | h0 power that matches |", "|---|---|---|---|---|---|---|"]
+    for e in entries:
+        lo_v, hi_v = e["small_ci95"]
+        lines.append(f"| {e['observable']} | {e['unit']} | {e['small_at_x0_over_h0']:.3g} ({lo_v:.3g} to "
+                     f"{hi_v:.3g}, n = {e['n']}) | {', '.join(f'{v:.3g}' for v in e['large_values']) or 'n/a'} | "
+                     f"{', '.join(f'{d:+.1f}' for d in e['large_minus_small_in_sd']) or 'n/a'} | "
+                     f"{e['h0_power'] if e['on_log'] else '-'} | "
+                     f"{', '.join(f'{m:.2f} ({lo_m:.2f} to {hi_m:.2f})' for lo_m, m, hi_m in e['matching_h0_power']) or '-'} |")
+    return "\n".join(lines) + "\n"
 
 
 def markdown(entries: list[dict], small: pd.DataFrame, large: pd.DataFrame) -> str:
@@ -93,9 +181,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args()
-    small, large = rows_of("campaign"), rows_of("campaign-scale")
+    sweep, large = rows_of("campaign"), at_stroke(rows_of("campaign-scale"))
+    small = at_stroke(sweep)
     entries = compare(small, large)
-    text = markdown(entries, small, large)
+    relative, where = at_relative_stroke(sweep, large)
+    text = markdown(entries, small, large) + "\n" + relative_markdown(relative, where)
     print(text)
     if args.write:
         head = ("# Scale check: the campaign's pile at the paper's size\n\n"
@@ -103,13 +193,14 @@ def main() -> None:
                 "`campaign` (`runs/results/campaign/`) and `campaign-scale` (`runs/results/campaign-scale/`): "
                 "the same grains, contact model and numerics (2% overlap budget: the stiffness follows "
                 "each pile's depth), stroke 20 mm, flat start, no lid, until steady over 20 cycles (the "
-                "paper-size run bound to 21 cycles, one check: `campaign-scale.toml`). "
+                "paper-size run within the bound of `campaign-scale.toml`: its cycles are the table's first row). "
                 "Lengths are in mm: the paper-size pile is 2.3 times deeper, so at the same stroke "
                 "x0/h0 is 0.087 against 0.2.\n\n")
         write_text_atomic(DOC, head + text)
         write_text_atomic(DOC.with_suffix(".json"), json.dumps(
             {"small": "campaign", "large": "campaign-scale", "stroke_m": STROKE_M,
-             "large_runs": large["run_id"].tolist(), "numbers": entries}, indent=1, default=float) + "\n")
+             "large_runs": large["run_id"].tolist(), "numbers": entries,
+             "same_x0_over_h0": {**where, "numbers": relative}}, indent=1, default=float) + "\n")
         print(f"written: {DOC}")
 
 

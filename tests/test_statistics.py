@@ -6,7 +6,7 @@ import pytest
 from scipy import stats
 
 from analysis.physics.statistics import (compare_to_theory, equivalence_of_means, equivalence_to_theory,
-                                        errors_in_variables_fit, t_interval)
+                                        errors_in_variables_fit, line_at, t_interval)
 
 
 @pytest.mark.parametrize("values", [[1.0, 2.5, 1.7], [0.2, 0.3, 0.25, 0.4, 0.1, 0.33]])
@@ -116,3 +116,34 @@ def test_fit_names_bad_input():
         errors_in_variables_fit([1, 2], [1, 2])
     with pytest.raises(ValueError, match="sy"):
         errors_in_variables_fit([1, 2, 3], [1, 2, 4], sx=0.1)
+
+
+def test_a_line_read_between_its_points_covers_the_true_line_at_its_confidence():
+    rng = np.random.default_rng(7)
+    x = np.repeat([np.log(5.0), np.log(10.0)], 7)   # two strokes, 7 runs each, as the sweep's
+    x_at, true_at, sigma = np.log(8.7), 2.0 + 3.0 * np.log(8.7), 0.4
+    hits, sds = 0, []
+    for _ in range(2000):
+        iv = line_at(x, 2.0 + 3.0 * x + rng.normal(0, sigma, x.size), x_at)
+        hits += abs(iv.mean - true_at) <= iv.half_width
+        sds.append(iv.sd)
+    assert iv.n == 14
+    assert hits / 2000 == pytest.approx(0.95, abs=0.015)
+    assert np.mean(np.square(sds)) == pytest.approx(sigma ** 2, rel=0.05)   # s^2 is unbiased
+
+
+def test_a_line_read_at_the_mean_of_its_x_has_the_half_width_of_the_mean():
+    x, y = np.array([0.0, 0.0, 1.0, 1.0, 2.0]), np.array([0.1, -0.1, 1.2, 0.8, 2.0])
+    iv = line_at(x, y, float(x.mean()))
+    fit = stats.linregress(x, y)
+    s = np.sqrt(np.sum((y - fit.intercept - fit.slope * x) ** 2) / 3)
+    assert iv.mean == pytest.approx(fit.intercept + fit.slope * x.mean())
+    assert iv.half_width == pytest.approx(stats.t.ppf(0.975, 3) * s / np.sqrt(5))
+
+
+@pytest.mark.parametrize("x, y, match", [([1.0, 1.0, 1.0], [1.0, 2.0, 3.0], "at 2 or more x"),
+                                         ([1.0, 2.0], [1.0, 2.0], "at least 3 points"),
+                                         ([1.0, 2.0, 3.0], [1.0, 2.0], "pair up")])
+def test_a_line_that_cannot_carry_an_interval_is_refused(x, y, match):
+    with pytest.raises(ValueError, match=match):
+        line_at(x, y, 1.5)

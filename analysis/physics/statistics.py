@@ -155,6 +155,26 @@ def equivalence_of_means(values, other, margin: float, alpha: float = 0.05) -> E
                        float(max(low.pvalue, high.pvalue)), a.size, alpha)
 
 
+def line_at(x, y, x_at: float, confidence: float = CONFIDENCE) -> Interval:
+    """The least-squares line through (x, y) read at `x_at`: the line's value there with the
+    t interval of that mean (n - 2 degrees of freedom, s sqrt(1/n + (x_at - mean x)^2 / Sxx)), n,
+    and as `sd` the residuals' SD (the scatter of one point about the line)."""
+    _check_confidence(confidence)
+    x, y = _finite_1d("x", x), _finite_1d("y", y)
+    if x.size != y.size:
+        raise ValueError(f"x and y have {x.size} and {y.size} values: they must pair up")
+    if x.size < 3 or np.unique(x).size < 2:
+        raise ValueError(f"x = {x.tolist()!r}: a line with an interval needs at least 3 points at 2 or more x")
+    if not np.isfinite(x_at):
+        raise ValueError(f"x_at = {x_at!r}: must be finite")
+    fit = stats.linregress(x, y)
+    n = x.size
+    s = float(np.sqrt(np.sum((y - fit.intercept - fit.slope * x) ** 2) / (n - 2)))
+    se = s * np.sqrt(1 / n + (x_at - x.mean()) ** 2 / np.sum((x - x.mean()) ** 2))
+    t = stats.t.ppf(0.5 + confidence / 2, n - 2)
+    return Interval(float(fit.intercept + fit.slope * x_at), float(t * se), n, s, confidence)
+
+
 @dataclass(frozen=True)
 class Fit:
     """y = a + k x (linear) or y = a x^k (power): the slope or exponent k with its t interval."""
