@@ -22,8 +22,12 @@ import json
 import math
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 import pandas as pd
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
 
 from analysis.io.atomic import write_text_atomic
 from analysis.physics.statistics import line_at, t_interval
@@ -36,6 +40,7 @@ from liggghts_driver.study.results import core_s_all_attempts
 
 STUDIES = Path("liggghts_driver/flows/studies")
 DOC = Path("docs/campaign-scale-check.md")
+FIGURE = Path("docs/figures/campaign-scale/slope_per_cycle.png")
 STROKE_M = 0.02
 # the observables compared (names, units and scales: analysis.reports.lid.OBSERVABLES)
 COMPARED = ("n_cycles", "beta_steady_deg", "alpha_push_deg", "alpha_pull_deg", "P_max_rel_steady", "speed",
@@ -48,9 +53,9 @@ SELF_SIMILAR = {"beta_steady_deg": (0, False), "alpha_push_deg": (0, False), "al
                 "D_xx": (2, True), "peclet_flowing": (0, True)}
 
 
-def rows_of(study_name: str) -> pd.DataFrame:
+def rows_of(study_name: str) -> tuple[pd.DataFrame, dict]:
     """One row per recorded run of the study's stroke sweep (flat, free, base material: `roles`),
-    with its stroke, nominal depth and cost."""
+    with its stroke, nominal depth and cost; and each run's per-cycle series by run id."""
     study = load_study(STUDIES / f"{study_name}.toml")
     table = roles(study).set_index("run_id")
     chosen = table.index[table["sweep"]]
@@ -66,7 +71,36 @@ def rows_of(study_name: str) -> pd.DataFrame:
     if not rows:
         raise SystemExit(f"{study_name}: no run of its stroke sweep has a result file under runs/results/{study_name}/")
     table = pd.DataFrame(rows)
-    return table.assign(beta_drift_deg_per_cycle=slope_drift(per_cycle, table))
+    return table.assign(beta_drift_deg_per_cycle=slope_drift(per_cycle, table)), per_cycle
+
+
+def slope_figure(sweep: pd.DataFrame, large: pd.DataFrame, per_cycle: dict, path: Path = FIGURE) -> Path:
+    """The slope per cycle of each paper-size run against the small pile's, mean +/- SD per cycle
+    of each stroke over the cycles 3 or more of its runs reached, cycles counted alike (at the same
+    x0/h0 a self-similar pile takes as many)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for stroke, group in sweep.groupby("amplitude_m"):
+        beta = pd.concat([per_cycle[r]["beta_deg"] for r in group["run_id"]], axis=1)
+        beta = beta[beta.notna().sum(axis=1) >= 3]   # the cycles that 3 or more of its runs reached
+        mean, sd = beta.mean(axis=1), beta.std(axis=1)
+        line, = ax.plot(mean.index, mean, lw=1, label=f"0.21 x 0.1 m, x0 = {stroke * 1e3:g} mm (x0/h0 = "
+                        f"{stroke / group['h0_nominal_m'].median():.3g}), mean +/- SD of {len(group)}")
+        ax.fill_between(mean.index, mean - sd, mean + sd, color=line.get_color(), alpha=0.15, lw=0)
+    for r in large.itertuples():
+        beta = per_cycle[r.run_id]["beta_deg"]
+        ax.plot(beta.index, beta, "k-", lw=2, label=f"0.5 x 0.23 m, x0 = {r.amplitude_m * 1e3:g} mm (x0/h0 = "
+                f"{r.amplitude_m / r.h0_nominal_m:.3g})")
+        ax.axvspan(r.steady_from_cycle, beta.index.max(), color="k", alpha=0.06, lw=0)
+    ax.set_xlabel("cycle")
+    ax.set_ylabel("free-surface slope near the wall (deg)")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".part.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
 
 
 def at_stroke(rows: pd.DataFrame, stroke_m: float = STROKE_M) -> pd.DataFrame:
@@ -181,8 +215,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args()
-    sweep, large = rows_of("campaign"), at_stroke(rows_of("campaign-scale"))
-    small = at_stroke(sweep)
+    (sweep, small_cycles), (large, large_cycles) = rows_of("campaign"), rows_of("campaign-scale")
+    small, large = at_stroke(sweep), at_stroke(large)
     entries = compare(small, large)
     relative, where = at_relative_stroke(sweep, large)
     text = markdown(entries, small, large) + "\n" + relative_markdown(relative, where)
@@ -196,6 +230,9 @@ def main() -> None:
                 "paper-size run within the bound of `campaign-scale.toml`: its cycles are the table's first row). "
                 "Lengths are in mm: the paper-size pile is 2.3 times deeper, so at the same stroke "
                 "x0/h0 is 0.087 against 0.2.\n\n")
+        figure = slope_figure(sweep, large, {**small_cycles, **large_cycles})
+        text += (f"\n![The slope per cycle of the paper-size run (black; its steady window shaded) against the "
+                 f"small pile's strokes (mean +/- SD per cycle)]({figure.relative_to(DOC.parent)})\n")
         write_text_atomic(DOC, head + text)
         write_text_atomic(DOC.with_suffix(".json"), json.dumps(
             {"small": "campaign", "large": "campaign-scale", "stroke_m": STROKE_M,
