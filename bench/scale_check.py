@@ -8,7 +8,7 @@ no interval for the large pile's own scatter).
 At the same stroke the two piles differ in x0/h0. The second comparison holds x0/h0 fixed: the small
 pile's sweep read at the paper-size pile's x0/h0 (a least-squares line through its runs at the two
 strokes around it, against log x0: of log y for a positive magnitude, of y for an angle or a share,
-`analysis.physics.statistics.line_at`), its lengths scaled by the ratio of the depths. Were the pile
+`analysis.reports.scale`), its lengths scaled by the ratio of the depths. Were the pile
 self-similar in h0 (the grain size not mattering), the two would agree to within the line's
 scatter; what differs measures the grain size's effect at the paper's size.
 
@@ -30,10 +30,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from analysis.io.atomic import write_text_atomic
-from analysis.physics.statistics import line_at, t_interval
+from analysis.physics.statistics import t_interval
 from analysis.reports.lid import OBSERVABLES
 from analysis.reports.localisation import slope_drift
 from analysis.reports.records import from_record
+from analysis.reports.scale import at_relative_stroke
 from liggghts_driver.flows.reproduce import roles
 from liggghts_driver.study import load_study, study_records
 from liggghts_driver.study.results import core_s_all_attempts
@@ -45,12 +46,6 @@ STROKE_M = 0.02
 # the observables compared (names, units and scales: analysis.reports.lid.OBSERVABLES)
 COMPARED = ("n_cycles", "beta_steady_deg", "alpha_push_deg", "alpha_pull_deg", "P_max_rel_steady", "speed",
             "roll_flux", "flux_wall", "flux_surface", "flux_band", "bulk_flux_share", "D_xx", "peclet_flowing")
-# at the same x0/h0: the power of h0 each observable scales with in a pile self-similar in h0, and
-# whether it is a positive magnitude (read on log y) or an angle or a share (read on y)
-SELF_SIMILAR = {"beta_steady_deg": (0, False), "alpha_push_deg": (0, False), "alpha_pull_deg": (0, False),
-                "P_max_rel_steady": (0, True), "speed": (1, True), "roll_flux": (2, True), "flux_wall": (2, True),
-                "flux_surface": (2, True), "flux_band": (2, True), "bulk_flux_share": (0, False),
-                "D_xx": (2, True), "peclet_flowing": (0, True)}
 
 
 def rows_of(study_name: str) -> tuple[pd.DataFrame, dict]:
@@ -123,49 +118,6 @@ def compare(small: pd.DataFrame, large: pd.DataFrame) -> list[dict]:
     return out
 
 
-def at_relative_stroke(sweep: pd.DataFrame, large: pd.DataFrame) -> tuple[list[dict], dict]:
-    """Each SELF_SIMILAR observable of the small pile's sweep read at the paper-size run's x0/h0
-    (through its runs at the two strokes around it) and scaled by the depths' ratio, against the
-    paper-size run(s): the line's value with its t 95% interval, and each run's difference in
-    units of the line's residual SD (on log y for a magnitude)."""
-    h0_small, h0_large = float(sweep["h0_nominal_m"].median()), float(large["h0_nominal_m"].median())
-    target = STROKE_M * h0_small / h0_large   # the small pile's stroke at the large one's x0/h0
-    strokes = np.sort(sweep["amplitude_m"].unique())
-    below, above = strokes[strokes <= target], strokes[strokes >= target]
-    where = {"h0_small_m": h0_small, "h0_large_m": h0_large, "x0_over_h0": STROKE_M / h0_large,
-             "small_stroke_m": target}
-    if not (len(below) and len(above)):
-        return [], where
-    pair = [float(below.max()), float(above.min())]
-    where["small_strokes_m"] = pair
-    near = sweep[np.isin(sweep["amplitude_m"], pair)]
-    out = []
-    for col, (power, magnitude) in SELF_SIMILAR.items():
-        name, unit, scale = OBSERVABLES[col]
-        x = np.log(near["amplitude_m"].to_numpy(float))
-        y = pd.to_numeric(near[col], errors="coerce").to_numpy(float) * scale
-        ok = np.isfinite(y) & (y > 0 if magnitude else True)
-        big = pd.to_numeric(large[col], errors="coerce").dropna().to_numpy(float) * scale
-        if ok.sum() < 3 or np.unique(x[ok]).size < 2:
-            continue
-        factor = (h0_large / h0_small) ** power
-        iv = line_at(x[ok], np.log(y[ok] * factor) if magnitude else y[ok], math.log(target))
-        back = np.exp if magnitude else (lambda v: v)
-        read = [float(back(iv.mean - iv.half_width)), float(back(iv.mean)), float(back(iv.mean + iv.half_width))]
-        big = big[big > 0] if magnitude else big
-        diffs = [float(((np.log(v) if magnitude else v) - iv.mean) / iv.sd) for v in big]
-        # the power of h0 that would carry the small pile's value onto each paper-size run, with the
-        # line's interval only (one paper-size run has no scatter of its own to add)
-        ln_ratio = math.log(h0_large / h0_small)
-        matching = [[float(power + (math.log(v) - iv.mean + sign * iv.half_width) / ln_ratio) for sign in (-1, 0, 1)]
-                    for v in big] if magnitude else []
-        out.append({"observable": name, "column": col, "unit": unit, "h0_power": power, "on_log": magnitude,
-                    "n": iv.n, "small_at_x0_over_h0": read[1], "small_ci95": [read[0], read[2]],
-                    "residual_sd": iv.sd, "large_values": big.tolist(), "large_minus_small_in_sd": diffs,
-                    "matching_h0_power": matching})
-    return out, where
-
-
 def relative_markdown(entries: list[dict], where: dict) -> str:
     if not entries:
         return (f"The small pile's sweep does not reach x0/h0 = {where['x0_over_h0']:.3f} "
@@ -218,7 +170,7 @@ def main() -> None:
     (sweep, small_cycles), (large, large_cycles) = rows_of("campaign"), rows_of("campaign-scale")
     small, large = at_stroke(sweep), at_stroke(large)
     entries = compare(small, large)
-    relative, where = at_relative_stroke(sweep, large)
+    relative, where = at_relative_stroke(sweep, large, STROKE_M)
     text = markdown(entries, small, large) + "\n" + relative_markdown(relative, where)
     print(text)
     if args.write:
