@@ -125,8 +125,9 @@ def relative_markdown(entries: list[dict], where: dict) -> str:
     lo, hi = (v * 1e3 for v in where["small_strokes_m"])
     lines = [f"At the same x0/h0 = {where['x0_over_h0']:.3f}: the small pile read at x0 = "
              f"{where['small_stroke_m'] * 1e3:.1f} mm through its runs at {lo:g} and {hi:g} mm, its lengths "
-             f"scaled by h0 = {where['h0_large_m'] * 1e3:g} / {where['h0_small_m'] * 1e3:g} mm (speed by that "
-             "ratio, fluxes and D by its square); the difference is in units of the line's residual SD, on "
+             f"scaled by h0 = {where['h0_large_m'] * 1e3:g} / {where['h0_small_m'] * 1e3:g} mm to the power a pile "
+             "self-similar in h0 gives each (speed 1, roll flux and D 2; 1 for the fluxes through the 3 D layers "
+             "along the wall, the surface and the band, whose thickness is the grains'); the difference is in units of the line's residual SD, on "
              "log y for a magnitude. The last column is the power of h0 that would carry the small pile's value "
              "onto the paper-size run (95%: the line's interval only; one run has no scatter of its own).", "",
              "| observable | unit | small pile at that x0/h0, scaled (95%, n) | paper-size run(s) | "

@@ -15,10 +15,13 @@ from analysis.physics.statistics import line_at
 from analysis.reports.lid import OBSERVABLES
 
 # the power of h0 each observable scales with in a pile self-similar in h0, and whether it is a
-# positive magnitude (read on log y) or an angle or a share (read on y)
+# positive magnitude (read on log y) or an angle or a share (read on y). The boundary fluxes are
+# counted through layers of a fixed 3 D (`analysis.physics.fluxes`), so a self-similar flow carries
+# speed x 3 D through them, h0^1, while the roll's flux goes as h0^2; the bulk share of the
+# circulation, one less their ratio, then grows with h0 by itself and is compared as it is.
 SELF_SIMILAR = {"beta_steady_deg": (0, False), "alpha_push_deg": (0, False), "alpha_pull_deg": (0, False),
-                "P_max_rel_steady": (0, True), "speed": (1, True), "roll_flux": (2, True), "flux_wall": (2, True),
-                "flux_surface": (2, True), "flux_band": (2, True), "bulk_flux_share": (0, False),
+                "P_max_rel_steady": (0, True), "speed": (1, True), "roll_flux": (2, True), "flux_wall": (1, True),
+                "flux_surface": (1, True), "flux_band": (1, True), "bulk_flux_share": (0, False),
                 "D_xx": (2, True), "peclet_flowing": (0, True)}
 
 
