@@ -126,19 +126,20 @@ def relative_markdown(entries: list[dict], where: dict) -> str:
     lines = [f"At the same x0/h0 = {where['x0_over_h0']:.3f}: the small pile read at x0 = "
              f"{where['small_stroke_m'] * 1e3:.1f} mm through its runs at {lo:g} and {hi:g} mm, its lengths "
              f"scaled by h0 = {where['h0_large_m'] * 1e3:g} / {where['h0_small_m'] * 1e3:g} mm to the power a pile "
-             "self-similar in h0 gives each (speed 1, roll flux and D 2; 1 for the fluxes through the 3 D layers "
-             "along the wall, the surface and the band, whose thickness is the grains'); the difference is in units of the line's residual SD, on "
-             "log y for a magnitude. The last column is the power of h0 that would carry the small pile's value "
+             "self-similar in h0 gives each (speed 1, roll flux and D 2; 1 for the fluxes through the 3 D "
+             "layers along the wall, the surface and the band, whose thickness is the grains'); the difference "
+             "is in units of the line's residual SD, on log y for a magnitude. The last column is the power of h0 that would carry the small pile's value "
              "onto the paper-size run (95%: the line's interval only; one run has no scatter of its own).", "",
              "| observable | unit | small pile at that x0/h0, scaled (95%, n) | paper-size run(s) | "
              "difference (residual SDs) | h0 power assumed | h0 power that matches |", "|---|---|---|---|---|---|---|"]
     for e in entries:
         lo_v, hi_v = e["small_ci95"]
+        matching = ", ".join(f"{m:.2f} ({lo_m:.2f} to {hi_m:.2f})" for lo_m, m, hi_m in e["matching_h0_power"])
         lines.append(f"| {e['observable']} | {e['unit']} | {e['small_at_x0_over_h0']:.3g} ({lo_v:.3g} to "
                      f"{hi_v:.3g}, n = {e['n']}) | {', '.join(f'{v:.3g}' for v in e['large_values']) or 'n/a'} | "
                      f"{', '.join(f'{d:+.1f}' for d in e['large_minus_small_in_sd']) or 'n/a'} | "
                      f"{e['h0_power'] if e['on_log'] else '-'} | "
-                     f"{', '.join(f'{m:.2f} ({lo_m:.2f} to {hi_m:.2f})' for lo_m, m, hi_m in e['matching_h0_power']) or '-'} |")
+                     f"{matching or '-'} |")
     return "\n".join(lines) + "\n"
 
 
