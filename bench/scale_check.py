@@ -29,7 +29,7 @@ import pandas as pd
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from analysis.io.atomic import write_text_atomic
+from analysis.io.atomic import atomic_path, write_text_atomic
 from analysis.physics.statistics import t_interval
 from analysis.reports.lid import OBSERVABLES
 from analysis.reports.localisation import slope_drift
@@ -91,10 +91,9 @@ def slope_figure(sweep: pd.DataFrame, large: pd.DataFrame, per_cycle: dict, path
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".part.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 

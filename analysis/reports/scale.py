@@ -45,21 +45,22 @@ def at_relative_stroke(sweep: pd.DataFrame, large: pd.DataFrame, stroke_m: float
     pair = [float(below.max()), float(above.min())]
     where["small_strokes_m"] = pair
     near = sweep[np.isin(sweep["amplitude_m"], pair)]
+    x = np.log(near["amplitude_m"].to_numpy(float))
     ln_ratio = math.log(h0_large / h0_small)
     out = []
     for col, (power, magnitude) in SELF_SIMILAR.items():
         if col not in near or col not in large:
             continue
         name, unit, scale = OBSERVABLES[col]
-        x = np.log(near["amplitude_m"].to_numpy(float))
         y = pd.to_numeric(near[col], errors="coerce").to_numpy(float) * scale
         ok = np.isfinite(y) & ((y > 0) if magnitude else True)
         big = pd.to_numeric(large[col], errors="coerce").dropna().to_numpy(float) * scale
         big = big[big > 0] if magnitude else big
-        if ok.sum() < 3 or np.unique(x[ok]).size < 2:
-            continue
         factor = (h0_large / h0_small) ** power
-        iv = line_at(x[ok], np.log(y[ok] * factor) if magnitude else y[ok], math.log(target))
+        try:   # line_at refuses fewer than 3 points or a single stroke: no reading of this observable
+            iv = line_at(x[ok], np.log(y[ok] * factor) if magnitude else y[ok], math.log(target))
+        except ValueError:
+            continue
         back = np.exp if magnitude else (lambda v: v)
         read = [float(back(iv.mean + k * iv.half_width)) for k in (-1, 0, 1)]
         diffs = [float(((math.log(v) if magnitude else v) - iv.mean) / iv.sd) for v in big]
